@@ -15,3 +15,7 @@
 
 #[cfg(feature = "std")]
 extern crate std;
+
+pub mod geometry;
+pub mod kinematics;
+pub mod odometry;
