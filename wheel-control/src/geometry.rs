@@ -147,10 +147,16 @@ impl fmt::Display for GeometryError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             Self::NonFinite(field) => {
-                write!(f, "geometry field {field} is NaN or infinite; give a finite number")
+                write!(
+                    f,
+                    "geometry field {field} is NaN or infinite; give a finite number"
+                )
             }
             Self::NotPositive(field, v) => {
-                write!(f, "geometry field {field} = {v} must be > 0 (metres or turns ratio)")
+                write!(
+                    f,
+                    "geometry field {field} = {v} must be > 0 (metres or turns ratio)"
+                )
             }
             Self::BadSign { wheel, sign } => write!(
                 f,
@@ -162,7 +168,10 @@ impl fmt::Display for GeometryError {
                 "wheels[{wheel}].node_id = {node_id}: motor nodes must be 0..={MAX_WHEEL_NODE_ID}"
             ),
             Self::DuplicateNodeId { node_id } => {
-                write!(f, "node id {node_id} is used by two wheels; give each wheel its own node")
+                write!(
+                    f,
+                    "node id {node_id} is used by two wheels; give each wheel its own node"
+                )
             }
             Self::Degenerate { normalised_det } => write!(
                 f,
@@ -190,9 +199,21 @@ impl RobotGeometry {
     pub fn rl_srl_omnirobot() -> Self {
         Self {
             wheels: [
-                WheelConfig { angle_rad: 2.0 * PI / 3.0, sign: -1, node_id: 0 },
-                WheelConfig { angle_rad: 0.0, sign: -1, node_id: 1 },
-                WheelConfig { angle_rad: 4.0 * PI / 3.0, sign: -1, node_id: 2 },
+                WheelConfig {
+                    angle_rad: 2.0 * PI / 3.0,
+                    sign: -1,
+                    node_id: 0,
+                },
+                WheelConfig {
+                    angle_rad: 0.0,
+                    sign: -1,
+                    node_id: 1,
+                },
+                WheelConfig {
+                    angle_rad: 4.0 * PI / 3.0,
+                    sign: -1,
+                    node_id: 2,
+                },
             ],
             wheel_distance_m: OMNIROBOT_L,
             wheel_radius_m: DEFAULT_WHEEL_RADIUS_M,
@@ -203,7 +224,11 @@ impl RobotGeometry {
     /// |det| of the normalised IK matrix with rows `(−sin θᵢ, cos θᵢ, 1)`:
     /// `|sin(θ₂−θ₁) + sin(θ₃−θ₂) + sin(θ₁−θ₃)|`. Independent of L, r, G and the signs.
     pub fn normalised_det(&self) -> f32 {
-        let [a, b, c] = [self.wheels[0].angle_rad, self.wheels[1].angle_rad, self.wheels[2].angle_rad];
+        let [a, b, c] = [
+            self.wheels[0].angle_rad,
+            self.wheels[1].angle_rad,
+            self.wheels[2].angle_rad,
+        ];
         libm::fabsf(libm::sinf(b - a) + libm::sinf(c - b) + libm::sinf(a - c))
     }
 
@@ -227,10 +252,16 @@ impl RobotGeometry {
                 return Err(GeometryError::NonFinite(GeometryField::WheelAngle(i)));
             }
             if w.sign != 1 && w.sign != -1 {
-                return Err(GeometryError::BadSign { wheel: i, sign: w.sign });
+                return Err(GeometryError::BadSign {
+                    wheel: i,
+                    sign: w.sign,
+                });
             }
             if w.node_id > MAX_WHEEL_NODE_ID {
-                return Err(GeometryError::NodeIdOutOfRange { wheel: i, node_id: w.node_id });
+                return Err(GeometryError::NodeIdOutOfRange {
+                    wheel: i,
+                    node_id: w.node_id,
+                });
             }
             for other in &self.wheels[..i] {
                 if other.node_id == w.node_id {
@@ -239,15 +270,21 @@ impl RobotGeometry {
             }
         }
         let det = self.normalised_det();
-        if !(det >= MIN_NORMALISED_DET) {
-            return Err(GeometryError::Degenerate { normalised_det: det });
+        if det.is_nan() || det < MIN_NORMALISED_DET {
+            return Err(GeometryError::Degenerate {
+                normalised_det: det,
+            });
         }
         Ok(())
     }
 
     /// The CAN node ids in wheel order.
     pub fn node_ids(&self) -> [u8; NUM_WHEELS] {
-        [self.wheels[0].node_id, self.wheels[1].node_id, self.wheels[2].node_id]
+        [
+            self.wheels[0].node_id,
+            self.wheels[1].node_id,
+            self.wheels[2].node_id,
+        ]
     }
 }
 
@@ -277,31 +314,55 @@ mod tests {
 
         let mut g = ok;
         g.wheel_radius_m = 0.0;
-        assert_eq!(g.validate(), Err(GeometryError::NotPositive(GeometryField::WheelRadius, 0.0)));
+        assert_eq!(
+            g.validate(),
+            Err(GeometryError::NotPositive(GeometryField::WheelRadius, 0.0))
+        );
 
         let mut g = ok;
         g.wheel_distance_m = f32::NAN;
-        assert_eq!(g.validate(), Err(GeometryError::NonFinite(GeometryField::WheelDistance)));
+        assert_eq!(
+            g.validate(),
+            Err(GeometryError::NonFinite(GeometryField::WheelDistance))
+        );
 
         let mut g = ok;
         g.gear_ratio = -2.0;
-        assert_eq!(g.validate(), Err(GeometryError::NotPositive(GeometryField::GearRatio, -2.0)));
+        assert_eq!(
+            g.validate(),
+            Err(GeometryError::NotPositive(GeometryField::GearRatio, -2.0))
+        );
 
         let mut g = ok;
         g.wheels[1].angle_rad = f32::INFINITY;
-        assert_eq!(g.validate(), Err(GeometryError::NonFinite(GeometryField::WheelAngle(1))));
+        assert_eq!(
+            g.validate(),
+            Err(GeometryError::NonFinite(GeometryField::WheelAngle(1)))
+        );
 
         let mut g = ok;
         g.wheels[2].sign = 0;
-        assert_eq!(g.validate(), Err(GeometryError::BadSign { wheel: 2, sign: 0 }));
+        assert_eq!(
+            g.validate(),
+            Err(GeometryError::BadSign { wheel: 2, sign: 0 })
+        );
 
         let mut g = ok;
         g.wheels[0].node_id = 8;
-        assert_eq!(g.validate(), Err(GeometryError::NodeIdOutOfRange { wheel: 0, node_id: 8 }));
+        assert_eq!(
+            g.validate(),
+            Err(GeometryError::NodeIdOutOfRange {
+                wheel: 0,
+                node_id: 8
+            })
+        );
 
         let mut g = ok;
         g.wheels[2].node_id = 0;
-        assert_eq!(g.validate(), Err(GeometryError::DuplicateNodeId { node_id: 0 }));
+        assert_eq!(
+            g.validate(),
+            Err(GeometryError::DuplicateNodeId { node_id: 0 })
+        );
     }
 
     #[test]

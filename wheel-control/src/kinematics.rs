@@ -53,7 +53,11 @@ pub struct GroundVelocity {
 
 impl BodyVelocity {
     /// Standing still.
-    pub const ZERO: Self = Self { vx: 0.0, vy: 0.0, omega: 0.0 };
+    pub const ZERO: Self = Self {
+        vx: 0.0,
+        vy: 0.0,
+        omega: 0.0,
+    };
 
     /// Build from components.
     pub const fn new(vx: f32, vy: f32, omega: f32) -> Self {
@@ -70,7 +74,11 @@ impl BodyVelocity {
     /// The same motion seen in the ground frame of a robot with heading `yaw` (rad).
     pub fn to_ground(self, yaw: f32) -> GroundVelocity {
         let (vx, vy) = rotate(yaw, self.vx, self.vy);
-        GroundVelocity { vx, vy, omega: self.omega }
+        GroundVelocity {
+            vx,
+            vy,
+            omega: self.omega,
+        }
     }
     /// As an nalgebra column vector `(vx, vy, ω)`.
     pub fn to_vector(self) -> Vector3<f32> {
@@ -78,13 +86,21 @@ impl BodyVelocity {
     }
     /// From an nalgebra column vector `(vx, vy, ω)`.
     pub fn from_vector(v: Vector3<f32>) -> Self {
-        Self { vx: v.x, vy: v.y, omega: v.z }
+        Self {
+            vx: v.x,
+            vy: v.y,
+            omega: v.z,
+        }
     }
 }
 
 impl GroundVelocity {
     /// Standing still.
-    pub const ZERO: Self = Self { vx: 0.0, vy: 0.0, omega: 0.0 };
+    pub const ZERO: Self = Self {
+        vx: 0.0,
+        vy: 0.0,
+        omega: 0.0,
+    };
 
     /// Build from components.
     pub const fn new(vx: f32, vy: f32, omega: f32) -> Self {
@@ -101,7 +117,11 @@ impl GroundVelocity {
     /// The same motion in the body frame of a robot with heading `yaw` (rad).
     pub fn to_body(self, yaw: f32) -> BodyVelocity {
         let (vx, vy) = rotate(-yaw, self.vx, self.vy);
-        BodyVelocity { vx, vy, omega: self.omega }
+        BodyVelocity {
+            vx,
+            vy,
+            omega: self.omega,
+        }
     }
 }
 
@@ -149,8 +169,7 @@ impl Kinematics {
             [-libm::sinf(th) / r, libm::cosf(th) / r, l / r]
         };
         let (a, b, c) = (row(0), row(1), row(2));
-        let body_to_wheel =
-            Matrix3::new(a[0], a[1], a[2], b[0], b[1], b[2], c[0], c[1], c[2]);
+        let body_to_wheel = Matrix3::new(a[0], a[1], a[2], b[0], b[1], b[2], c[0], c[1], c[2]);
         // validate() bounded the determinant away from zero, so the inverse exists; the
         // fallback keeps this panic-free should rounding ever disagree.
         let normalised_det = geometry.normalised_det();
@@ -160,7 +179,12 @@ impl Kinematics {
         let g = geometry.gear_ratio;
         let motor_per_wheel =
             core::array::from_fn(|i| f32::from(geometry.wheels[i].sign) * g / TAU);
-        Ok(Self { geometry: *geometry, body_to_wheel, wheel_to_body, motor_per_wheel })
+        Ok(Self {
+            geometry: *geometry,
+            body_to_wheel,
+            wheel_to_body,
+            motor_per_wheel,
+        })
     }
 
     /// The geometry these matrices were built from.
@@ -190,8 +214,11 @@ impl Kinematics {
         BodyVelocity::from_vector(self.wheel_to_body * Vector3::from(w.0))
     }
     /// Wheel rad/s → motor rev/s (`sign·G·ω/2π`).
+    /// A zero comes out as +0.0 (never −0.0), so a standing wheel's CAN frame is all zeros.
     pub fn wheel_to_motor(&self, w: WheelSpeeds) -> MotorVelocities {
-        MotorVelocities(core::array::from_fn(|i| w.0[i] * self.motor_per_wheel[i]))
+        MotorVelocities(core::array::from_fn(|i| {
+            w.0[i] * self.motor_per_wheel[i] + 0.0
+        }))
     }
     /// Motor rev/s → wheel rad/s (inverse of [`Self::wheel_to_motor`]).
     pub fn motor_to_wheel(&self, m: MotorVelocities) -> WheelSpeeds {
@@ -257,7 +284,10 @@ mod tests {
             let want = rl_srl_forward_kinematics(l, f, r, OMNIROBOT_L);
             assert!(close(got.vx, want.vx, 1e-6), "vx {got:?} vs {want:?}");
             assert!(close(got.vy, want.vy, 1e-6), "vy {got:?} vs {want:?}");
-            assert!(close(got.omega, want.omega, 1e-5), "omega {got:?} vs {want:?}");
+            assert!(
+                close(got.omega, want.omega, 1e-5),
+                "omega {got:?} vs {want:?}"
+            );
         }
     }
 

@@ -40,7 +40,11 @@ pub struct Pose2 {
 impl Pose2 {
     /// Build a pose (yaw is wrapped).
     pub fn new(x: f32, y: f32, yaw: f32) -> Self {
-        Self { x, y, yaw: wrap_angle(yaw) }
+        Self {
+            x,
+            y,
+            yaw: wrap_angle(yaw),
+        }
     }
     /// All components finite.
     pub fn is_finite(&self) -> bool {
@@ -83,7 +87,11 @@ pub fn integrate_arc(pose: Pose2, dx: f32, dy: f32, dyaw: f32) -> Pose2 {
     let bx = s_over_a * dx - c_over_a * dy;
     let by = c_over_a * dx + s_over_a * dy;
     let (gx, gy) = rotate(pose.yaw, bx, by);
-    Pose2 { x: pose.x + gx, y: pose.y + gy, yaw: wrap_angle(pose.yaw + dyaw) }
+    Pose2 {
+        x: pose.x + gx,
+        y: pose.y + gy,
+        yaw: wrap_angle(pose.yaw + dyaw),
+    }
 }
 
 /// Integrate a constant body velocity `v` for `dt` seconds from `pose` (exact arc).
@@ -132,7 +140,11 @@ pub struct Odometry {
 impl Odometry {
     /// Start at `pose`.
     pub fn new(pose: Pose2) -> Self {
-        Self { pose, last_positions_rev: None, last_velocity: BodyVelocity::ZERO }
+        Self {
+            pose,
+            last_positions_rev: None,
+            last_velocity: BodyVelocity::ZERO,
+        }
     }
     /// The current ground-frame pose estimate.
     pub fn pose(&self) -> Pose2 {
@@ -158,7 +170,7 @@ impl Odometry {
         motor_rev_s: MotorVelocities,
         dt: f32,
     ) -> Result<Pose2, OdometryError> {
-        if !(dt >= 0.0) || !dt.is_finite() {
+        if !(dt.is_finite() && dt >= 0.0) {
             return Err(OdometryError::BadDt(dt));
         }
         check_finite(&motor_rev_s.0)?;
@@ -177,7 +189,7 @@ impl Odometry {
         motor_pos_rev: [f32; NUM_WHEELS],
         dt: f32,
     ) -> Result<Pose2, OdometryError> {
-        if !(dt >= 0.0) || !dt.is_finite() {
+        if !(dt.is_finite() && dt >= 0.0) {
             return Err(OdometryError::BadDt(dt));
         }
         check_finite(&motor_pos_rev)?;
@@ -235,9 +247,15 @@ mod tests {
         }
         let t = dt * n as f32;
         let rad = vx / omega;
-        let (x, y) = (rad * libm::sinf(omega * t), rad * (1.0 - libm::cosf(omega * t)));
+        let (x, y) = (
+            rad * libm::sinf(omega * t),
+            rad * (1.0 - libm::cosf(omega * t)),
+        );
         let p = odo.pose();
-        assert!((p.x - x).abs() < 1e-4 && (p.y - y).abs() < 1e-4, "{p:?} vs ({x}, {y})");
+        assert!(
+            (p.x - x).abs() < 1e-4 && (p.y - y).abs() < 1e-4,
+            "{p:?} vs ({x}, {y})"
+        );
         assert!((p.yaw - wrap_angle(omega * t)).abs() < 1e-4);
     }
 
@@ -246,14 +264,17 @@ mod tests {
         let kin = kin();
         let v = BodyVelocity::new(0.1, -0.15, 0.4);
         let m = kin.motor_velocities(v);
-        let (mut a, mut b) = (Odometry::new(Pose2::default()), Odometry::new(Pose2::default()));
+        let (mut a, mut b) = (
+            Odometry::new(Pose2::default()),
+            Odometry::new(Pose2::default()),
+        );
         let dt = 0.01;
         let mut pos = [0.0f32; 3];
         b.update_from_positions(&kin, pos, 0.0).unwrap();
         for _ in 0..200 {
             a.update_from_velocities(&kin, m, dt).unwrap();
-            for i in 0..3 {
-                pos[i] += m.0[i] * dt;
+            for (p, v) in pos.iter_mut().zip(m.0) {
+                *p += v * dt;
             }
             b.update_from_positions(&kin, pos, dt).unwrap();
         }
@@ -275,7 +296,10 @@ mod tests {
         }
         // Facing +y: 0.1 m forward body = +0.1 m ground y.
         let p = odo.pose();
-        assert!((p.x - 0.1).abs() < 1e-5 && (p.y - 0.3).abs() < 1e-5, "{p:?}");
+        assert!(
+            (p.x - 0.1).abs() < 1e-5 && (p.y - 0.3).abs() < 1e-5,
+            "{p:?}"
+        );
     }
 
     #[test]
@@ -283,7 +307,10 @@ mod tests {
         let kin = kin();
         let mut odo = Odometry::new(Pose2::new(0.3, 0.0, 0.0));
         let bad = MotorVelocities([0.0, f32::NAN, 0.0]);
-        assert_eq!(odo.update_from_velocities(&kin, bad, 0.01), Err(OdometryError::NonFiniteEncoder(1)));
+        assert_eq!(
+            odo.update_from_velocities(&kin, bad, 0.01),
+            Err(OdometryError::NonFiniteEncoder(1))
+        );
         assert_eq!(
             odo.update_from_velocities(&kin, MotorVelocities::ZERO, -1.0),
             Err(OdometryError::BadDt(-1.0))
@@ -293,6 +320,13 @@ mod tests {
             Err(OdometryError::NonFiniteEncoder(0))
         );
         assert_eq!(odo.pose(), Pose2::new(0.3, 0.0, 0.0));
-        assert_eq!(odo.reset(Pose2 { x: f32::NAN, y: 0.0, yaw: 0.0 }), Err(OdometryError::NonFinitePose));
+        assert_eq!(
+            odo.reset(Pose2 {
+                x: f32::NAN,
+                y: 0.0,
+                yaw: 0.0
+            }),
+            Err(OdometryError::NonFinitePose)
+        );
     }
 }
