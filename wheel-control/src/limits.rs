@@ -129,7 +129,13 @@ pub fn slew_limit(
         (prev.vx + dvx * k, prev.vy + dvy * k)
     };
     let max_dw = limits.max_angular_accel * dt;
-    let omega = prev.omega + (target.omega - prev.omega).clamp(-max_dw, max_dw);
+    let dw = target.omega - prev.omega;
+    // Within reach: take the target exactly (prev + dw can differ from it by rounding).
+    let omega = if libm::fabsf(dw) <= max_dw {
+        target.omega
+    } else {
+        prev.omega + dw.clamp(-max_dw, max_dw)
+    };
     Ok(BodyVelocity { vx, vy, omega })
 }
 
