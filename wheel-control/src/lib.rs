@@ -19,5 +19,7 @@ extern crate std;
 pub mod geometry;
 pub mod kinematics;
 pub mod odometry;
+pub mod limits;
+pub mod motion;
 pub mod cansimple;
 pub mod protocol;
