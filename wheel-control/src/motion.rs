@@ -21,7 +21,9 @@
 //! The step reports [`MotionStatus::StepDone`] once `|e| ≤ position_tolerance_m`,
 //! [`MotionStatus::StepTimedOut`] after `step_timeout_s`, and [`MotionStatus::StepStalled`]
 //! when `|e|` has not shrunk by `stall_min_progress_m` within `stall_window_s`; in all three
-//! cases the robot then ramps to zero and the status stays until the next command.
+//! cases the robot then ramps to zero and the status stays until the next command. A step whose
+//! target lies outside [`MotionConfig::arena`] is refused up front ([`MotionStatus::StepBumped`],
+//! the robot stays), as robotics-rl-srl does.
 //!
 //! **Velocity mode** holds a commanded velocity (ground or body frame) until replaced.
 //!
@@ -39,7 +41,7 @@ pub use action::{
     DiscreteAction, MAX_CONTINUOUS_STEP, MotionCommand, N_DISCRETE_ACTIONS, RL_CONTROL_FREQ_HZ,
     STEP_DISTANCE, UnknownAction,
 };
-pub use config::{ConfigError, MotionConfig};
+pub use config::{ArenaBounds, ConfigError, MotionConfig};
 
 use crate::geometry::NUM_WHEELS;
 use crate::kinematics::{BodyVelocity, GroundVelocity, Kinematics, MotorVelocities};
@@ -84,16 +86,27 @@ pub enum MotionStatus {
         /// Distance still to go when it was abandoned, m.
         remaining_m: f32,
     },
+    /// The last step was refused because its target lies outside the arena
+    /// ([`MotionConfig::arena`]); the robot stays, as robotics-rl-srl's "bump".
+    StepBumped {
+        /// The refused ground-frame target x, m.
+        target_x: f32,
+        /// The refused ground-frame target y, m.
+        target_y: f32,
+    },
     /// Holding a commanded velocity.
     Velocity,
 }
 
 impl MotionStatus {
-    /// A step has ended (done, timed out or stalled): time for the next action.
+    /// A step has ended (done, bumped, timed out or stalled): time for the next action.
     pub fn step_finished(&self) -> bool {
         matches!(
             self,
-            Self::StepDone { .. } | Self::StepTimedOut { .. } | Self::StepStalled { .. }
+            Self::StepDone { .. }
+                | Self::StepBumped { .. }
+                | Self::StepTimedOut { .. }
+                | Self::StepStalled { .. }
         )
     }
 }
@@ -253,6 +266,7 @@ impl MotionController {
             rejected = Some(e);
             self.mode = Mode::Halt;
             self.status = MotionStatus::Idle;
+            self.last_done_target = None;
         }
         let desired = self.desired_body_velocity(dt, pose);
         let mut out = match self.limit_and_map(desired, dt) {
@@ -301,11 +315,21 @@ impl MotionController {
                 return Ok(());
             }
         };
-        let (bx, by) = match (self.status, self.last_done_target) {
-            (MotionStatus::StepDone { .. }, Some(t)) => t,
-            _ => (pose.x, pose.y),
-        };
+        // Set only by StepDone, kept by StepBumped, cleared by everything else.
+        let (bx, by) = self.last_done_target.unwrap_or((pose.x, pose.y));
         let (tx, ty) = (bx + dx, by + dy);
+        let moves = dx != 0.0 || dy != 0.0;
+        if moves && self.config.enforce_arena && !self.config.arena.contains(tx, ty) {
+            // robotics-rl-srl refuses a move that would leave the box: the robot stays and the
+            // step counts as a bump. The grid base is unchanged (the robot did not move).
+            self.mode = Mode::Halt;
+            self.status = MotionStatus::StepBumped {
+                target_x: tx,
+                target_y: ty,
+            };
+            return Ok(());
+        }
+        self.last_done_target = None;
         let remaining = libm::hypotf(tx - pose.x, ty - pose.y);
         self.mode = Mode::Step(StepState {
             target_x: tx,

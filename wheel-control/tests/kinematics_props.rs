@@ -2,6 +2,9 @@
 //!
 //! Run: `cargo test -p omnidrive-wheel-control --test kinematics_props`
 
+// Indexing three parallel arrays by wheel reads clearer than zipped iterators.
+#![allow(clippy::needless_range_loop)]
+
 use omnidrive_wheel_control::geometry::{RobotGeometry, WheelConfig};
 use omnidrive_wheel_control::kinematics::{
     BodyVelocity, GroundVelocity, Kinematics, MotorVelocities, WheelSpeeds,

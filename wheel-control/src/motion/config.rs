@@ -39,6 +39,44 @@ pub struct MotionConfig {
     pub stall_window_s: f32,
     /// See `stall_window_s`, m.
     pub stall_min_progress_m: f32,
+    /// Refuse steps whose target is outside [`MotionConfig::arena`] (robotics-rl-srl's bump).
+    pub enforce_arena: bool,
+    /// The box the robot centre must stay in (strictly inside), ground frame.
+    pub arena: ArenaBounds,
+}
+
+/// An axis-aligned box in the ground frame, m.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ArenaBounds {
+    /// Lower x bound, m.
+    pub min_x: f32,
+    /// Upper x bound, m.
+    pub max_x: f32,
+    /// Lower y bound, m.
+    pub min_y: f32,
+    /// Upper y bound, m.
+    pub max_y: f32,
+}
+
+impl ArenaBounds {
+    /// robotics-rl-srl's `MIN_X..MAX_X`, `MIN_Y..MAX_Y`: ±0.85 m.
+    pub const RL_SRL: Self = Self {
+        min_x: -0.85,
+        max_x: 0.85,
+        min_y: -0.85,
+        max_y: 0.85,
+    };
+
+    /// `(x, y)` strictly inside, as robotics-rl-srl tests it (`MIN_X < x < MAX_X`).
+    pub fn contains(&self, x: f32, y: f32) -> bool {
+        self.min_x < x && x < self.max_x && self.min_y < y && y < self.max_y
+    }
+}
+
+impl Default for ArenaBounds {
+    fn default() -> Self {
+        Self::RL_SRL
+    }
 }
 
 impl Default for MotionConfig {
@@ -57,6 +95,8 @@ impl Default for MotionConfig {
             step_timeout_s: 2.0,
             stall_window_s: 0.5,
             stall_min_progress_m: 0.0005,
+            enforce_arena: true,
+            arena: ArenaBounds::RL_SRL,
         }
     }
 }
@@ -74,7 +114,8 @@ impl fmt::Display for ConfigError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         write!(
             f,
-            "motion config {} = {} must be a finite number > 0",
+            "motion config {} = {} is out of range: it must be finite and > 0 \
+             (for the arena: max - min)",
             self.field, self.value
         )
     }
@@ -103,6 +144,22 @@ impl MotionConfig {
             if !(value.is_finite() && value > 0.0) {
                 return Err(ConfigError { field, value });
             }
+        }
+        let a = &self.arena;
+        let finite = [a.min_x, a.max_x, a.min_y, a.max_y]
+            .iter()
+            .all(|v| v.is_finite());
+        if !finite || a.min_x >= a.max_x {
+            return Err(ConfigError {
+                field: "arena.min_x/max_x",
+                value: a.max_x - a.min_x,
+            });
+        }
+        if a.min_y >= a.max_y {
+            return Err(ConfigError {
+                field: "arena.min_y/max_y",
+                value: a.max_y - a.min_y,
+            });
         }
         if !self.heading_rad.is_finite() {
             return Err(ConfigError {
@@ -145,6 +202,11 @@ mod tests {
             ..MotionConfig::default()
         };
         assert_eq!(c.validate().unwrap_err().field, "step_timeout_s");
+        let mut c = MotionConfig::default();
+        c.arena.min_y = 1.0;
+        assert_eq!(c.validate().unwrap_err().field, "arena.min_y/max_y");
+        assert!(ArenaBounds::RL_SRL.contains(0.84, -0.84));
+        assert!(!ArenaBounds::RL_SRL.contains(0.85, 0.0));
         let c = MotionConfig {
             heading_rad: f32::NAN,
             ..MotionConfig::default()

@@ -533,3 +533,99 @@ fn worked_example_set_input_vel_frames() {
         assert_eq!(core::str::from_utf8(&line[..k]).unwrap(), lines[i]);
     }
 }
+
+#[test]
+fn steps_leaving_the_arena_are_refused_as_bumps() {
+    let c = MotionConfig::default();
+    let mut plant = Plant::new(Pose2::new(0.6, -0.2, 0.0), 0.0);
+    let mut ctl = MotionController::new(kin(), c).unwrap();
+    for _ in 0..2 {
+        let t = run_step(
+            &mut ctl,
+            &mut plant,
+            MotionCommand::Step(DiscreteAction::PlusX),
+            400,
+            0,
+        );
+        assert!(
+            matches!(t.status, MotionStatus::StepDone { .. }),
+            "{:?}",
+            t.status
+        );
+    }
+    // Target 0.9 m ≥ MAX_X = 0.85: refused, robot stays, zero setpoints, step finished.
+    let before = plant.pose();
+    for _ in 0..20 {
+        let out = ctl.update(DT, plant.pose(), None);
+        plant.apply(&out, DT);
+    }
+    let out = ctl.update(
+        DT,
+        plant.pose(),
+        Some(MotionCommand::Step(DiscreteAction::PlusX)),
+    );
+    assert!(
+        matches!(out.status, MotionStatus::StepBumped { target_x, .. } if (target_x - 0.9).abs() < 1e-5),
+        "{:?}",
+        out.status
+    );
+    assert!(out.status.step_finished());
+    assert_eq!(out.body, BodyVelocity::ZERO);
+    assert!(plant.pose().distance_to(&before) < 1e-4);
+    // Continuous steps too; STOP never bumps.
+    let out = ctl.update(
+        DT,
+        plant.pose(),
+        Some(MotionCommand::StepBy { dx: 0.06, dy: 0.0 }),
+    );
+    assert!(
+        matches!(out.status, MotionStatus::StepBumped { .. }),
+        "{:?}",
+        out.status
+    );
+    let out = ctl.update(
+        DT,
+        plant.pose(),
+        Some(MotionCommand::Step(DiscreteAction::Stop)),
+    );
+    assert!(
+        matches!(out.status, MotionStatus::StepDone { .. }),
+        "{:?}",
+        out.status
+    );
+    // Going back still uses the grid base 0.8: lands on 0.7.
+    let t = run_step(
+        &mut ctl,
+        &mut plant,
+        MotionCommand::Step(DiscreteAction::MinusX),
+        400,
+        30,
+    );
+    assert!(
+        matches!(t.status, MotionStatus::StepDone { .. }),
+        "{:?}",
+        t.status
+    );
+    let p = plant.pose();
+    assert!(
+        (p.x - 0.7).abs() < 0.002 && (p.y + 0.2).abs() < 0.002,
+        "{p:?}"
+    );
+
+    // With enforce_arena off the same step is executed.
+    let c = MotionConfig {
+        enforce_arena: false,
+        ..MotionConfig::default()
+    };
+    let mut plant = Plant::new(Pose2::new(0.8, 0.0, 0.0), 0.0);
+    let mut ctl = MotionController::new(kin(), c).unwrap();
+    let t = run_step(
+        &mut ctl,
+        &mut plant,
+        MotionCommand::Step(DiscreteAction::PlusX),
+        400,
+        30,
+    );
+    assert!(matches!(t.status, MotionStatus::StepDone { .. }));
+    assert!((plant.pose().x - 0.9).abs() < 0.002);
+}
