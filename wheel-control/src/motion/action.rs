@@ -119,7 +119,8 @@ pub enum MotionCommand {
         /// Ground y displacement, m.
         dy: f32,
     },
-    /// Velocity mode, ground frame (rotated into the body frame every tick by the yaw).
+    /// Velocity mode, ground frame (rotated into the body frame every tick by the yaw). With
+    /// `omega == 0` and `hold_heading` the controller holds `heading_rad` (north) itself.
     VelocityGround(GroundVelocity),
     /// Velocity mode, body frame (teleop "drive forward", no heading hold).
     VelocityBody(BodyVelocity),
