@@ -8,3 +8,9 @@
 
 #[cfg(feature = "std")]
 extern crate std;
+
+pub mod format;
+mod model;
+
+pub use format::LoadError;
+pub use model::Model;
