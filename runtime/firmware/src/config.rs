@@ -1,0 +1,413 @@
+//! The firmware's TOML configuration, read and validated once at start-up.
+//!
+//! Every table maps onto a type of the crate that uses it (`[robot]` is
+//! [`RobotGeometry`], `[motion]` is [`MotionConfig`], `[supervisor]` the supervisor's
+//! timeouts), so there is one definition of each setting. [`Config::load`] reports the
+//! first problem with the file name, the field and what to do; nothing is checked
+//! again on the hot path. See `config/firmware.example.toml` for every key.
+
+use std::path::{Path, PathBuf};
+
+use omnidrive_wheel_control::geometry::RobotGeometry;
+use omnidrive_wheel_control::motion::MotionConfig;
+use serde::Deserialize;
+use thiserror::Error;
+
+use crate::frame_source::replay::ReplayTiming;
+use crate::frame_header::MAX_SIDE;
+
+/// `[can]`: the bus.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CanConfig {
+    /// SocketCAN interface (`vcan0`, `can0`), or `fake` for the in-process bus.
+    pub interface: String,
+    /// Let the kernel drop ids outside `0x000..=0x11F` (see the transport docs).
+    #[serde(default = "yes")]
+    pub kernel_filter: bool,
+}
+
+fn yes() -> bool {
+    true
+}
+
+/// How the loop is clocked.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ClockMode {
+    /// Tick every `control_period_ms` on the monotonic clock.
+    Monotonic,
+    /// Tick once per `Fw_Time_Sync` frame at the virtual time it carries.
+    Lockstep,
+}
+
+/// `[clock]`.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ClockConfig {
+    /// Monotonic or lockstep.
+    pub mode: ClockMode,
+    /// Control tick period in monotonic mode, ms (1..=100).
+    #[serde(default = "default_period")]
+    pub control_period_ms: u32,
+}
+
+fn default_period() -> u32 {
+    10
+}
+
+/// How the policy drives the robot in auto mode.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PolicyMotion {
+    /// One action = one 0.1 m step closed on odometry (as in training).
+    Step,
+    /// One action = drive in its direction at `velocity_mps` until the next decision.
+    Velocity,
+}
+
+/// Mode at start-up.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StartMode {
+    /// The policy drives.
+    Auto,
+    /// Host teleop commands drive.
+    Teleop,
+}
+
+/// `[policy]`.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PolicyConfig {
+    /// Model blob; the previous good blob is kept at `<model>.prev` (A/B slots).
+    pub model: PathBuf,
+    /// Step or velocity mode for policy actions.
+    #[serde(default = "default_policy_motion")]
+    pub motion: PolicyMotion,
+    /// Speed of a velocity-mode action, m/s.
+    #[serde(default = "default_velocity")]
+    pub velocity_mps: f32,
+    /// Mode at start-up.
+    #[serde(default = "default_start_mode")]
+    pub start_mode: StartMode,
+}
+
+fn default_policy_motion() -> PolicyMotion {
+    PolicyMotion::Step
+}
+fn default_velocity() -> f32 {
+    0.2
+}
+fn default_start_mode() -> StartMode {
+    StartMode::Auto
+}
+
+/// Which frame source to use.
+#[derive(Debug, Clone, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FrameSourceKind {
+    /// Unix socket fed by the simulator (`socket_path`).
+    Socket,
+    /// Recorded directory (`replay_dir`).
+    Replay,
+    /// V4L2 camera: not built into this firmware (see [`crate::frame_source`]).
+    V4l2,
+    /// In-process slot (the demo / tests construct the firmware with it).
+    InProcess,
+    /// No camera (teleop only).
+    None,
+}
+
+/// `[frames]`.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FramesConfig {
+    /// The source.
+    pub source: FrameSourceKind,
+    /// Camera width, pixels (checked against the model's input at start-up).
+    pub width: u16,
+    /// Camera height, pixels.
+    pub height: u16,
+    /// Socket path for `source = "socket"`.
+    #[serde(default)]
+    pub socket_path: Option<PathBuf>,
+    /// Recording directory for `source = "replay"`.
+    #[serde(default)]
+    pub replay_dir: Option<PathBuf>,
+    /// Release recorded frames at their absolute time or relative to the first poll.
+    #[serde(default = "default_replay_timing")]
+    pub replay_timing: ReplayTiming,
+    /// V4L2 device for `source = "v4l2"`.
+    #[serde(default)]
+    pub device: Option<PathBuf>,
+}
+
+fn default_replay_timing() -> ReplayTiming {
+    ReplayTiming::Absolute
+}
+
+/// `[status]`: firmware reports on the bus.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StatusConfig {
+    /// Period of `Fw_Status` / `Fw_Counters` / `Fw_Odometry`, ms.
+    #[serde(default = "default_status_period")]
+    pub period_ms: u32,
+}
+
+fn default_status_period() -> u32 {
+    100
+}
+
+impl Default for StatusConfig {
+    fn default() -> Self {
+        Self { period_ms: default_status_period() }
+    }
+}
+
+/// The whole file.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Config {
+    /// `[can]`.
+    pub can: CanConfig,
+    /// `[clock]`.
+    pub clock: ClockConfig,
+    /// `[robot]`: wheel geometry and node ids.
+    pub robot: RobotGeometry,
+    /// `[motion]`: speeds, accelerations, step mode.
+    #[serde(default)]
+    pub motion: MotionConfig,
+    /// `[supervisor]`: heartbeat, arming and deadman timeouts.
+    #[serde(default)]
+    pub supervisor: SupervisorSection,
+    /// `[policy]`.
+    pub policy: PolicyConfig,
+    /// `[frames]`.
+    pub frames: FramesConfig,
+    /// `[status]`.
+    #[serde(default)]
+    pub status: StatusConfig,
+}
+
+/// `[supervisor]`: the safety timeouts, in ms.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SupervisorSection {
+    /// Period at which the ODrives send heartbeats; a node silent for more than three
+    /// periods is a fault.
+    pub heartbeat_period_ms: u32,
+    /// Longest the arming sequence may take before it is a fault.
+    pub arming_timeout_ms: u32,
+    /// Longest the loop may go without a fresh motion decision before the wheels are
+    /// zeroed (deadman).
+    pub deadman_ms: u32,
+}
+
+impl Default for SupervisorSection {
+    fn default() -> Self {
+        Self { heartbeat_period_ms: 100, arming_timeout_ms: 2_000, deadman_ms: 300 }
+    }
+}
+
+/// Why a configuration was refused.
+#[derive(Debug, Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("cannot read config {path}: {source}")]
+    Read {
+        /// File.
+        path: PathBuf,
+        /// Cause.
+        source: std::io::Error,
+    },
+    /// Not valid TOML, or a key is missing, unknown or of the wrong type.
+    #[error("config {path}: {message}")]
+    Parse {
+        /// File.
+        path: PathBuf,
+        /// The parser's message (names the line and key).
+        message: String,
+    },
+    /// A value is out of range.
+    #[error("config {path}: {field}: {reason}")]
+    Invalid {
+        /// File.
+        path: PathBuf,
+        /// Dotted key, e.g. `frames.socket_path`.
+        field: String,
+        /// What is wrong and what to do.
+        reason: String,
+    },
+}
+
+impl Config {
+    /// Reads, parses and validates `path`.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read { path: path.into(), source })?;
+        Self::parse(&text, path)
+    }
+
+    /// Parses and validates TOML text; `path` is used in messages and to resolve
+    /// relative paths (relative to the config file's directory).
+    pub fn parse(text: &str, path: &Path) -> Result<Self, ConfigError> {
+        let mut cfg: Config =
+            toml::from_str(text).map_err(|e| ConfigError::Parse { path: path.into(), message: e.to_string() })?;
+        let base = path.parent().unwrap_or(Path::new("."));
+        let resolve = |p: &mut PathBuf| {
+            if p.is_relative() {
+                *p = base.join(&*p);
+            }
+        };
+        resolve(&mut cfg.policy.model);
+        if let Some(p) = cfg.frames.socket_path.as_mut() {
+            resolve(p);
+        }
+        if let Some(p) = cfg.frames.replay_dir.as_mut() {
+            resolve(p);
+        }
+        cfg.validate(path)?;
+        Ok(cfg)
+    }
+
+    fn validate(&self, path: &Path) -> Result<(), ConfigError> {
+        let bad = |field: &str, reason: String| ConfigError::Invalid { path: path.into(), field: field.into(), reason };
+        if self.can.interface.trim().is_empty() {
+            return Err(bad("can.interface", "must name a SocketCAN interface (e.g. \"vcan0\") or \"fake\"".into()));
+        }
+        if self.can.interface.len() > 15 {
+            return Err(bad("can.interface", format!("{:?} is longer than Linux's 15-character interface names", self.can.interface)));
+        }
+        if !(1..=100).contains(&self.clock.control_period_ms) {
+            return Err(bad("clock.control_period_ms", format!("{} ms is outside 1..=100", self.clock.control_period_ms)));
+        }
+        self.robot.validate().map_err(|e| bad("robot", e.to_string()))?;
+        self.motion.validate().map_err(|e| bad("motion", e.to_string()))?;
+        let s = &self.supervisor;
+        for (field, v, lo, hi) in [
+            ("supervisor.heartbeat_period_ms", s.heartbeat_period_ms, 1, 10_000),
+            ("supervisor.arming_timeout_ms", s.arming_timeout_ms, 10, 60_000),
+            ("supervisor.deadman_ms", s.deadman_ms, 1, 10_000),
+        ] {
+            if !(lo..=hi).contains(&v) {
+                return Err(bad(field, format!("{v} ms is outside {lo}..={hi}")));
+            }
+        }
+        if !(self.policy.velocity_mps.is_finite() && self.policy.velocity_mps > 0.0) {
+            return Err(bad("policy.velocity_mps", format!("{} must be a finite speed > 0", self.policy.velocity_mps)));
+        }
+        if self.policy.velocity_mps > self.motion.max_speed_mps {
+            return Err(bad(
+                "policy.velocity_mps",
+                format!("{} m/s exceeds motion.max_speed_mps = {}", self.policy.velocity_mps, self.motion.max_speed_mps),
+            ));
+        }
+        let f = &self.frames;
+        for (field, v) in [("frames.width", f.width), ("frames.height", f.height)] {
+            if v == 0 || v > MAX_SIDE {
+                return Err(bad(field, format!("{v} is outside 1..={MAX_SIDE} pixels")));
+            }
+        }
+        match f.source {
+            FrameSourceKind::Socket if f.socket_path.is_none() => {
+                return Err(bad("frames.socket_path", "required when frames.source = \"socket\"".into()));
+            }
+            FrameSourceKind::Replay if f.replay_dir.is_none() => {
+                return Err(bad("frames.replay_dir", "required when frames.source = \"replay\"".into()));
+            }
+            FrameSourceKind::V4l2 => {
+                return Err(bad(
+                    "frames.source",
+                    "\"v4l2\" is not built into this firmware (the v4l crate needs libclang at build time); use \"socket\", \"replay\" or \"none\"".into(),
+                ));
+            }
+            _ => {}
+        }
+        if !(1..=60_000).contains(&self.status.period_ms) {
+            return Err(bad("status.period_ms", format!("{} ms is outside 1..=60000", self.status.period_ms)));
+        }
+        Ok(())
+    }
+
+    /// Where the previous good model blob is kept: `<model>.prev`.
+    pub fn model_prev_path(&self) -> PathBuf {
+        let mut p = self.policy.model.clone().into_os_string();
+        p.push(".prev");
+        p.into()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const EXAMPLE: &str = include_str!("../../../config/firmware.example.toml");
+
+    fn parse(text: &str) -> Result<Config, ConfigError> {
+        Config::parse(text, Path::new("/etc/omnidrive/firmware.toml"))
+    }
+
+    fn with(replace: &str, by: &str) -> String {
+        assert!(EXAMPLE.contains(replace), "example lacks {replace:?}");
+        EXAMPLE.replacen(replace, by, 1)
+    }
+
+    #[test]
+    fn example_parses_and_resolves_relative_paths() {
+        let c = parse(EXAMPLE).unwrap();
+        assert_eq!(c.can.interface, "vcan0");
+        assert_eq!(c.clock.mode, ClockMode::Lockstep);
+        let preset = RobotGeometry::rl_srl_omnirobot();
+        for (w, p) in c.robot.wheels.iter().zip(preset.wheels.iter()) {
+            assert!((w.angle_rad - p.angle_rad).abs() < 1e-6 && w.sign == p.sign && w.node_id == p.node_id);
+        }
+        assert_eq!(c.robot.wheel_distance_m, preset.wheel_distance_m);
+        assert_eq!(c.policy.model, PathBuf::from("/etc/omnidrive/model.odm"));
+        assert_eq!(c.model_prev_path(), PathBuf::from("/etc/omnidrive/model.odm.prev"));
+        assert_eq!((c.frames.width, c.frames.height), (224, 224));
+        assert_eq!(c.frames.source, FrameSourceKind::Socket);
+        assert_eq!(c.status.period_ms, 100);
+        assert_eq!(c.supervisor.heartbeat_period_ms, 100);
+    }
+
+    fn invalid_field(text: &str) -> String {
+        match parse(text) {
+            Err(ConfigError::Invalid { field, reason, .. }) => {
+                assert!(!reason.is_empty());
+                field
+            }
+            other => panic!("expected Invalid, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn each_bad_value_names_its_field() {
+        assert_eq!(invalid_field(&with("interface = \"vcan0\"", "interface = \"\"")), "can.interface");
+        assert_eq!(invalid_field(&with("control_period_ms = 10", "control_period_ms = 0")), "clock.control_period_ms");
+        assert_eq!(invalid_field(&with("wheel_radius_m = 0.03", "wheel_radius_m = -0.03")), "robot");
+        assert_eq!(invalid_field(&with("node_id = 2", "node_id = 1")), "robot");
+        assert_eq!(invalid_field(&with("max_speed_mps = 0.25", "max_speed_mps = 0.0")), "motion");
+        assert_eq!(invalid_field(&with("deadman_ms = 300", "deadman_ms = 0")), "supervisor.deadman_ms");
+        assert_eq!(invalid_field(&with("velocity_mps = 0.2", "velocity_mps = 0.5")), "policy.velocity_mps");
+        assert_eq!(invalid_field(&with("width = 224", "width = 0")), "frames.width");
+        assert_eq!(invalid_field(&with("source = \"socket\"", "source = \"v4l2\"")), "frames.source");
+        let no_dir = with("source = \"socket\"", "source = \"replay\"").replacen("replay_dir = \"recording\"\n", "", 1);
+        assert_eq!(invalid_field(&no_dir), "frames.replay_dir");
+        assert_eq!(invalid_field(&with("\nperiod_ms = 100", "\nperiod_ms = 0")), "status.period_ms");
+    }
+
+    #[test]
+    fn syntax_unknown_and_missing_keys_are_parse_errors_with_the_key() {
+        let err = parse(&with("[can]", "[can]\nbogus = 1")).unwrap_err();
+        assert!(matches!(err, ConfigError::Parse { .. }) && err.to_string().contains("bogus"), "{err}");
+        let err = parse(&with("interface = \"vcan0\"", "")).unwrap_err();
+        assert!(err.to_string().contains("interface"), "{err}");
+        let err = parse("[can\n").unwrap_err();
+        assert!(matches!(err, ConfigError::Parse { .. }), "{err}");
+        let err = parse(&with("mode = \"lockstep\"", "mode = \"sometimes\"")).unwrap_err();
+        assert!(err.to_string().contains("sometimes") || err.to_string().contains("variant"), "{err}");
+        let err = Config::load(Path::new("/nonexistent/omnidrive.toml")).unwrap_err();
+        assert!(matches!(err, ConfigError::Read { .. }) && err.to_string().contains("/nonexistent"), "{err}");
+    }
+}

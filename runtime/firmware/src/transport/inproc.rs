@@ -1,0 +1,210 @@
+//! A CAN bus inside one process: every [`BusEndpoint`] is one node on a broadcast bus.
+//! A frame sent by one endpoint is queued at every *other* endpoint (SocketCAN's
+//! default: no echo of one's own frames). Queues are bounded and allocated at creation,
+//! so sending and receiving never allocate; a full receive queue drops the frame and
+//! counts it, as a kernel socket buffer would.
+//!
+//! Fault injection for tests: [`InProcessBus::inject_bus_error`] delivers an error event
+//! to every endpoint, [`InProcessBus::set_tx_fault`] makes every `send` fail with
+//! `ENOBUFS` as a saturated SocketCAN queue does.
+
+use std::collections::VecDeque;
+use std::sync::{Arc, Condvar, Mutex, MutexGuard};
+use std::time::{Duration, Instant};
+
+use omnidrive_wheel_control::protocol::CanFrame;
+
+use super::{BusError, RxEvent, Transport, TransportError};
+
+#[derive(Debug)]
+struct Queue {
+    events: VecDeque<RxEvent>,
+    dropped: u64,
+}
+
+#[derive(Debug)]
+struct State {
+    queues: Vec<Queue>,
+    capacity: usize,
+    tx_fault: bool,
+    sent: u64,
+}
+
+#[derive(Debug)]
+struct Shared {
+    state: Mutex<State>,
+    wake: Condvar,
+}
+
+/// The bus (cheap to clone; all clones are the same bus).
+#[derive(Debug, Clone)]
+pub struct InProcessBus {
+    shared: Arc<Shared>,
+}
+
+/// One node on an [`InProcessBus`]; implements [`Transport`].
+#[derive(Debug)]
+pub struct BusEndpoint {
+    shared: Arc<Shared>,
+    index: usize,
+}
+
+fn lock(s: &Shared) -> MutexGuard<'_, State> {
+    // The state is plain queues; a panic elsewhere cannot leave it inconsistent.
+    s.state.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+impl InProcessBus {
+    /// A bus whose endpoints each buffer up to `capacity` received events.
+    pub fn new(capacity: usize) -> Self {
+        Self {
+            shared: Arc::new(Shared {
+                state: Mutex::new(State { queues: Vec::new(), capacity: capacity.max(1), tx_fault: false, sent: 0 }),
+                wake: Condvar::new(),
+            }),
+        }
+    }
+
+    /// Attaches a new node (allocates its queue; do this at start-up).
+    pub fn endpoint(&self) -> BusEndpoint {
+        let mut st = lock(&self.shared);
+        let cap = st.capacity;
+        st.queues.push(Queue { events: VecDeque::with_capacity(cap), dropped: 0 });
+        BusEndpoint { shared: self.shared.clone(), index: st.queues.len() - 1 }
+    }
+
+    /// Delivers a bus error (e.g. bus-off) to every endpoint.
+    pub fn inject_bus_error(&self, e: BusError) {
+        let mut st = lock(&self.shared);
+        let cap = st.capacity;
+        for q in st.queues.iter_mut() {
+            if q.events.len() < cap {
+                q.events.push_back(RxEvent::BusError(e));
+            } else {
+                q.dropped += 1;
+            }
+        }
+        drop(st);
+        self.shared.wake.notify_all();
+    }
+
+    /// While `on`, every `send` fails with [`TransportError::TxQueueFull`].
+    pub fn set_tx_fault(&self, on: bool) {
+        lock(&self.shared).tx_fault = on;
+    }
+
+    /// Frames successfully sent on the bus so far.
+    pub fn frames_sent(&self) -> u64 {
+        lock(&self.shared).sent
+    }
+}
+
+impl BusEndpoint {
+    /// Received events this endpoint dropped because its queue was full.
+    pub fn dropped(&self) -> u64 {
+        lock(&self.shared).queues[self.index].dropped
+    }
+
+    /// Events waiting in this endpoint's queue.
+    pub fn pending(&self) -> usize {
+        lock(&self.shared).queues[self.index].events.len()
+    }
+
+    /// Takes every waiting event without blocking, oldest first, into `out` (a helper for
+    /// simulators and tests; `out` should be pre-sized to avoid allocation).
+    pub fn drain_into(&self, out: &mut Vec<RxEvent>) {
+        let mut st = lock(&self.shared);
+        out.extend(st.queues[self.index].events.drain(..));
+    }
+}
+
+impl Transport for BusEndpoint {
+    fn recv(&mut self, timeout: Duration) -> Result<Option<RxEvent>, TransportError> {
+        let deadline = Instant::now() + timeout;
+        let mut st = lock(&self.shared);
+        loop {
+            if let Some(e) = st.queues[self.index].events.pop_front() {
+                return Ok(Some(e));
+            }
+            let now = Instant::now();
+            if now >= deadline {
+                return Ok(None);
+            }
+            st = self.shared.wake.wait_timeout(st, deadline - now).map(|(g, _)| g).unwrap_or_else(|p| p.into_inner().0);
+        }
+    }
+
+    fn send(&mut self, frame: &CanFrame) -> Result<(), TransportError> {
+        let mut st = lock(&self.shared);
+        if st.tx_fault {
+            return Err(TransportError::TxQueueFull);
+        }
+        let cap = st.capacity;
+        for (i, q) in st.queues.iter_mut().enumerate() {
+            if i == self.index {
+                continue;
+            }
+            if q.events.len() < cap {
+                q.events.push_back(RxEvent::Frame(*frame));
+            } else {
+                q.dropped += 1;
+            }
+        }
+        st.sent += 1;
+        drop(st);
+        self.shared.wake.notify_all();
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use embedded_can::{Frame, StandardId};
+
+    fn frame(id: u16, b: u8) -> CanFrame {
+        CanFrame::new(StandardId::new(id).unwrap(), &[b]).unwrap()
+    }
+
+    #[test]
+    fn broadcast_without_echo_bounded_queues_and_faults() {
+        let bus = InProcessBus::new(2);
+        let mut a = bus.endpoint();
+        let mut b = bus.endpoint();
+        let mut c = bus.endpoint();
+        a.send(&frame(0x10, 1)).unwrap();
+        assert_eq!(a.recv(Duration::ZERO).unwrap(), None, "no echo");
+        assert_eq!(b.recv(Duration::ZERO).unwrap(), Some(RxEvent::Frame(frame(0x10, 1))));
+        assert_eq!(c.recv(Duration::ZERO).unwrap(), Some(RxEvent::Frame(frame(0x10, 1))));
+        for i in 0..3 {
+            a.send(&frame(0x11, i)).unwrap();
+        }
+        assert_eq!(b.pending(), 2);
+        assert_eq!(b.dropped(), 1);
+        bus.set_tx_fault(true);
+        assert!(matches!(a.send(&frame(1, 1)), Err(TransportError::TxQueueFull)));
+        bus.set_tx_fault(false);
+        bus.inject_bus_error(BusError::BusOff);
+        assert_eq!(a.recv(Duration::ZERO).unwrap(), Some(RxEvent::BusError(BusError::BusOff)));
+        assert_eq!(bus.frames_sent(), 4);
+    }
+
+    #[test]
+    fn recv_waits_for_a_frame_from_another_thread() {
+        let bus = InProcessBus::new(8);
+        let mut rx = bus.endpoint();
+        let mut tx = bus.endpoint();
+        let t = std::thread::spawn(move || {
+            std::thread::sleep(Duration::from_millis(20));
+            tx.send(&frame(0x42, 7)).unwrap();
+        });
+        let start = Instant::now();
+        let got = rx.recv(Duration::from_secs(5)).unwrap();
+        assert_eq!(got, Some(RxEvent::Frame(frame(0x42, 7))));
+        assert!(start.elapsed() < Duration::from_secs(4));
+        t.join().unwrap();
+        let start = Instant::now();
+        assert_eq!(rx.recv(Duration::from_millis(30)).unwrap(), None);
+        assert!(start.elapsed() >= Duration::from_millis(30));
+    }
+}

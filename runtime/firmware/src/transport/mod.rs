@@ -1,0 +1,89 @@
+//! The CAN bus as the firmware sees it: receive one event with a timeout, send one
+//! frame. Every failure is a value ([`TransportError`] or [`RxEvent::BusError`]) that the
+//! main loop turns into a comms fault; nothing here panics on bus trouble.
+//!
+//! * [`socketcan::SocketCanTransport`] — Linux SocketCAN (`vcan0`, `can0`);
+//! * [`inproc::InProcessBus`] — a broadcast bus inside one process (demo, tests), with
+//!   bounded queues and optional fault injection.
+
+pub mod inproc;
+pub mod socketcan;
+
+use std::time::Duration;
+
+use omnidrive_wheel_control::protocol::CanFrame;
+use thiserror::Error;
+
+/// A bus-level problem reported by the controller (SocketCAN error frames).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BusError {
+    /// The controller went bus-off: it no longer takes part in bus traffic.
+    BusOff,
+    /// Controller problem (error-passive, RX/TX overflow, ...); raw `CAN_ERR_CRTL_*` byte.
+    Controller(u8),
+    /// No acknowledgement of our transmissions (nobody else on the bus).
+    NoAck,
+    /// Any other error class; raw `CAN_ERR_*` class bits.
+    Other(u32),
+    /// The controller restarted after bus-off.
+    Restarted,
+}
+
+impl BusError {
+    /// Whether the firmware must treat this as a comms fault (stop, latch).
+    pub fn is_fault(&self) -> bool {
+        matches!(self, BusError::BusOff | BusError::NoAck)
+    }
+}
+
+/// One received item.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RxEvent {
+    /// A data or remote frame.
+    Frame(CanFrame),
+    /// An error frame.
+    BusError(BusError),
+}
+
+/// Why a transport operation failed.
+#[derive(Debug, Error)]
+pub enum TransportError {
+    /// The kernel's transmit queue is full (`ENOBUFS`): the bus is saturated or down.
+    #[error("CAN transmit queue full (ENOBUFS): bus saturated, disconnected or bus-off")]
+    TxQueueFull,
+    /// The interface does not exist or is down.
+    #[error("CAN interface {iface:?}: {reason}")]
+    Interface {
+        /// Interface name.
+        iface: String,
+        /// What is wrong and what to do.
+        reason: String,
+    },
+    /// The kernel has no SocketCAN.
+    #[error("AF_CAN not supported by this kernel: run inside tests/vm/run-in-vm (or load the can, can-raw and vcan modules)")]
+    NoAfCan,
+    /// The other end of an in-process bus is gone.
+    #[error("CAN bus closed")]
+    Closed,
+    /// Any other I/O error.
+    #[error("CAN I/O error: {0}")]
+    Io(#[from] std::io::Error),
+}
+
+/// A CAN bus endpoint.
+pub trait Transport {
+    /// Waits up to `timeout` for one frame or bus error. `Ok(None)` = timeout. A zero
+    /// timeout polls.
+    fn recv(&mut self, timeout: Duration) -> Result<Option<RxEvent>, TransportError>;
+    /// Queues one frame for transmission without blocking for long.
+    fn send(&mut self, frame: &CanFrame) -> Result<(), TransportError>;
+}
+
+impl<T: Transport + ?Sized> Transport for Box<T> {
+    fn recv(&mut self, timeout: Duration) -> Result<Option<RxEvent>, TransportError> {
+        (**self).recv(timeout)
+    }
+    fn send(&mut self, frame: &CanFrame) -> Result<(), TransportError> {
+        (**self).send(frame)
+    }
+}
