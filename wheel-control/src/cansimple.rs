@@ -81,7 +81,11 @@ pub struct NodeId(u8);
 impl NodeId {
     /// `None` if `id > MAX_NODE_ID`.
     pub const fn new(id: u8) -> Option<Self> {
-        if id <= MAX_NODE_ID { Some(Self(id)) } else { None }
+        if id <= MAX_NODE_ID {
+            Some(Self(id))
+        } else {
+            None
+        }
     }
     /// The raw node number.
     pub const fn get(self) -> u8 {
@@ -377,7 +381,11 @@ impl fmt::Display for DecodeError {
 impl core::error::Error for DecodeError {}
 
 fn check_finite(cmd: u8, field: &'static str, v: f32) -> Result<(), EncodeError> {
-    if v.is_finite() { Ok(()) } else { Err(EncodeError::NonFinite { cmd, field }) }
+    if v.is_finite() {
+        Ok(())
+    } else {
+        Err(EncodeError::NonFinite { cmd, field })
+    }
 }
 
 fn put_u32(buf: &mut [u8; 8], at: usize, v: u32) {
@@ -410,7 +418,10 @@ pub fn encode<F: Frame>(node: NodeId, msg: &Message) -> Result<F, EncodeError> {
         Message::GetErrorRequest | Message::GetEncoderEstimatesRequest => {
             return F::new_remote(id, 8).ok_or(EncodeError::FrameRejected { id: raw });
         }
-        Message::Error { active_errors, disarm_reason } => {
+        Message::Error {
+            active_errors,
+            disarm_reason,
+        } => {
             put_u32(&mut buf, 0, active_errors);
             put_u32(&mut buf, 4, disarm_reason);
             8
@@ -426,7 +437,10 @@ pub fn encode<F: Frame>(node: NodeId, msg: &Message) -> Result<F, EncodeError> {
             put_f32(&mut buf, 4, vel);
             8
         }
-        Message::SetControllerMode { control_mode, input_mode } => {
+        Message::SetControllerMode {
+            control_mode,
+            input_mode,
+        } => {
             put_u32(&mut buf, 0, control_mode.0);
             put_u32(&mut buf, 4, input_mode.0);
             8
@@ -438,7 +452,10 @@ pub fn encode<F: Frame>(node: NodeId, msg: &Message) -> Result<F, EncodeError> {
             put_f32(&mut buf, 4, torque_ff);
             8
         }
-        Message::SetLimits { vel_limit, current_limit } => {
+        Message::SetLimits {
+            vel_limit,
+            current_limit,
+        } => {
             check_finite(cmd, "vel_limit", vel_limit)?;
             check_finite(cmd, "current_limit", current_limit)?;
             put_f32(&mut buf, 0, vel_limit);
@@ -465,7 +482,11 @@ pub fn split_id<F: Frame>(frame: &F) -> Result<(NodeId, u8), DecodeError> {
 }
 
 fn dlc_in(cmd: u8, dlc: usize, min: usize, max: usize) -> Result<(), DecodeError> {
-    if (min..=max).contains(&dlc) { Ok(()) } else { Err(DecodeError::WrongDlc { cmd, dlc, min, max }) }
+    if (min..=max).contains(&dlc) {
+        Ok(())
+    } else {
+        Err(DecodeError::WrongDlc { cmd, dlc, min, max })
+    }
 }
 
 fn u32_at(d: &[u8], at: usize) -> u32 {
@@ -476,7 +497,11 @@ fn u32_at(d: &[u8], at: usize) -> u32 {
 
 fn f32_at(cmd: u8, field: &'static str, d: &[u8], at: usize) -> Result<f32, DecodeError> {
     let v = f32::from_bits(u32_at(d, at));
-    if v.is_finite() { Ok(v) } else { Err(DecodeError::NonFinite { cmd, field }) }
+    if v.is_finite() {
+        Ok(v)
+    } else {
+        Err(DecodeError::NonFinite { cmd, field })
+    }
 }
 
 /// Decodes any frame into `(node, message)`, validating id format, node range,
@@ -500,7 +525,10 @@ pub fn decode<F: Frame>(frame: &F) -> Result<(NodeId, Message), DecodeError> {
             | cmd::CLEAR_ERRORS
     );
     if !known {
-        return Err(DecodeError::UnknownCommand { node: node.get(), cmd });
+        return Err(DecodeError::UnknownCommand {
+            node: node.get(),
+            cmd,
+        });
     }
     if remote {
         return match cmd {
@@ -518,7 +546,12 @@ pub fn decode<F: Frame>(frame: &F) -> Result<(NodeId, Message), DecodeError> {
     };
     dlc_in(cmd, dlc, min, max)?;
     if d.len() < min {
-        return Err(DecodeError::WrongDlc { cmd, dlc: d.len(), min, max });
+        return Err(DecodeError::WrongDlc {
+            cmd,
+            dlc: d.len(),
+            min,
+            max,
+        });
     }
     let msg = match cmd {
         cmd::HEARTBEAT => Message::Heartbeat(Heartbeat {
@@ -528,9 +561,10 @@ pub fn decode<F: Frame>(frame: &F) -> Result<(NodeId, Message), DecodeError> {
             trajectory_done: d[6] & 1 != 0,
         }),
         cmd::ESTOP => Message::Estop,
-        cmd::GET_ERROR => {
-            Message::Error { active_errors: u32_at(d, 0), disarm_reason: u32_at(d, 4) }
-        }
+        cmd::GET_ERROR => Message::Error {
+            active_errors: u32_at(d, 0),
+            disarm_reason: u32_at(d, 4),
+        },
         cmd::SET_AXIS_STATE => Message::SetAxisState(AxisState(u32_at(d, 0))),
         cmd::GET_ENCODER_ESTIMATES => Message::EncoderEstimates {
             pos: f32_at(cmd, "pos", d, 0)?,
@@ -549,7 +583,9 @@ pub fn decode<F: Frame>(frame: &F) -> Result<(NodeId, Message), DecodeError> {
             current_limit: f32_at(cmd, "current_limit", d, 4)?,
         },
         // CLEAR_ERRORS (the only one left after the `known` check).
-        _ => Message::ClearErrors { identify: d.first().is_some_and(|b| *b != 0) },
+        _ => Message::ClearErrors {
+            identify: d.first().is_some_and(|b| *b != 0),
+        },
     };
     Ok((node, msg))
 }
@@ -565,13 +601,25 @@ mod tests {
 
     #[test]
     fn design_vector_set_input_vel() {
-        let f: CanFrame =
-            encode(node(1), &Message::SetInputVel { vel: -2.5, torque_ff: 0.25 }).unwrap();
+        let f: CanFrame = encode(
+            node(1),
+            &Message::SetInputVel {
+                vel: -2.5,
+                torque_ff: 0.25,
+            },
+        )
+        .unwrap();
         assert_eq!(f.raw_id(), 0x02D);
         assert_eq!(f.data(), &[0x00, 0x00, 0x20, 0xC0, 0x00, 0x00, 0x80, 0x3E]);
         assert_eq!(
             decode(&f).unwrap(),
-            (node(1), Message::SetInputVel { vel: -2.5, torque_ff: 0.25 })
+            (
+                node(1),
+                Message::SetInputVel {
+                    vel: -2.5,
+                    torque_ff: 0.25
+                }
+            )
         );
     }
 
@@ -580,7 +628,9 @@ mod tests {
         let f = CanFrame::parse_candump("041#0000000008000000").unwrap();
         let (n, m) = decode(&f).unwrap();
         assert_eq!(n, node(2));
-        let Message::Heartbeat(hb) = m else { panic!("not a heartbeat: {m:?}") };
+        let Message::Heartbeat(hb) = m else {
+            panic!("not a heartbeat: {m:?}")
+        };
         assert!(hb.is_closed_loop_ok());
         assert_eq!(hb.axis_state, 8);
         let back: CanFrame = encode(n, &m).unwrap();
@@ -592,9 +642,17 @@ mod tests {
         let f: CanFrame = encode(node(2), &Message::GetEncoderEstimatesRequest).unwrap();
         assert!(f.is_remote_frame());
         assert_eq!((f.raw_id(), f.dlc()), (0x049, 8));
-        assert_eq!(decode(&f).unwrap(), (node(2), Message::GetEncoderEstimatesRequest));
+        assert_eq!(
+            decode(&f).unwrap(),
+            (node(2), Message::GetEncoderEstimatesRequest)
+        );
         let r = CanFrame::new_remote(StandardId::new(0x02D).unwrap(), 8).unwrap();
-        assert_eq!(decode(&r), Err(DecodeError::UnexpectedRemote { cmd: cmd::SET_INPUT_VEL }));
+        assert_eq!(
+            decode(&r),
+            Err(DecodeError::UnexpectedRemote {
+                cmd: cmd::SET_INPUT_VEL
+            })
+        );
     }
 
     #[test]
@@ -604,20 +662,40 @@ mod tests {
         let short = CanFrame::parse_candump("02D#0000").unwrap();
         assert_eq!(
             decode(&short),
-            Err(DecodeError::WrongDlc { cmd: cmd::SET_INPUT_VEL, dlc: 2, min: 8, max: 8 })
+            Err(DecodeError::WrongDlc {
+                cmd: cmd::SET_INPUT_VEL,
+                dlc: 2,
+                min: 8,
+                max: 8
+            })
         );
         let far = CanFrame::parse_candump("10D#0000000000000000").unwrap();
         assert_eq!(decode(&far), Err(DecodeError::NodeOutOfRange { id: 0x10D }));
         let unk = CanFrame::parse_candump("02C#0000000000000000").unwrap();
-        assert_eq!(decode(&unk), Err(DecodeError::UnknownCommand { node: 1, cmd: 0x0C }));
+        assert_eq!(
+            decode(&unk),
+            Err(DecodeError::UnknownCommand { node: 1, cmd: 0x0C })
+        );
         let nan = CanFrame::parse_candump("02D#0000C07F00000000").unwrap();
         assert_eq!(
             decode(&nan),
-            Err(DecodeError::NonFinite { cmd: cmd::SET_INPUT_VEL, field: "vel" })
+            Err(DecodeError::NonFinite {
+                cmd: cmd::SET_INPUT_VEL,
+                field: "vel"
+            })
         );
         assert_eq!(
-            encode::<CanFrame>(node(0), &Message::SetInputVel { vel: f32::NAN, torque_ff: 0.0 }),
-            Err(EncodeError::NonFinite { cmd: cmd::SET_INPUT_VEL, field: "vel" })
+            encode::<CanFrame>(
+                node(0),
+                &Message::SetInputVel {
+                    vel: f32::NAN,
+                    torque_ff: 0.0
+                }
+            ),
+            Err(EncodeError::NonFinite {
+                cmd: cmd::SET_INPUT_VEL,
+                field: "vel"
+            })
         );
     }
 
@@ -631,11 +709,17 @@ mod tests {
         let c: CanFrame = encode(node(0), &Message::ClearErrors { identify: false }).unwrap();
         assert_eq!(c.data(), &[0]);
         let c0 = CanFrame::parse_candump("018#").unwrap();
-        assert_eq!(decode(&c0).unwrap(), (node(0), Message::ClearErrors { identify: false }));
+        assert_eq!(
+            decode(&c0).unwrap(),
+            (node(0), Message::ClearErrors { identify: false })
+        );
         let s4 = CanFrame::parse_candump("007#08000000").unwrap();
         assert_eq!(
             decode(&s4).unwrap(),
-            (node(0), Message::SetAxisState(AxisState::CLOSED_LOOP_CONTROL))
+            (
+                node(0),
+                Message::SetAxisState(AxisState::CLOSED_LOOP_CONTROL)
+            )
         );
     }
 }

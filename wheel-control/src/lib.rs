@@ -23,3 +23,4 @@ pub mod limits;
 pub mod motion;
 pub mod cansimple;
 pub mod protocol;
+pub mod supervisor;

@@ -112,9 +112,9 @@ impl core::error::Error for BusDecodeError {}
 /// Sorts any frame into a [`BusMessage`] by its id range and decodes it.
 pub fn decode_bus<F: Frame>(frame: &F) -> Result<BusMessage, BusDecodeError> {
     match frame.id() {
-        Id::Extended(e) => {
-            Err(BusDecodeError::Motor(cansimple::DecodeError::ExtendedId { id: e.as_raw() }))
-        }
+        Id::Extended(e) => Err(BusDecodeError::Motor(cansimple::DecodeError::ExtendedId {
+            id: e.as_raw(),
+        })),
         Id::Standard(s) => {
             let raw = s.as_raw();
             if raw < ids::FIRMWARE_FIRST {
@@ -122,7 +122,9 @@ pub fn decode_bus<F: Frame>(frame: &F) -> Result<BusMessage, BusDecodeError> {
                     .map(|(node, msg)| BusMessage::Motor { node, msg })
                     .map_err(BusDecodeError::Motor)
             } else if ids::is_firmware_id(raw) {
-                firmware::decode(frame).map(BusMessage::Firmware).map_err(BusDecodeError::Firmware)
+                firmware::decode(frame)
+                    .map(BusMessage::Firmware)
+                    .map_err(BusDecodeError::Firmware)
             } else {
                 Err(BusDecodeError::ForeignId { id: raw })
             }

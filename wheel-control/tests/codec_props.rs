@@ -7,7 +7,7 @@ use omnidrive_wheel_control::cansimple::{
     self, AxisState, ControlMode, Heartbeat, InputMode, Message, NodeId,
 };
 use omnidrive_wheel_control::protocol::firmware::{
-    self, ActionProbs, Counters, FaultCode, FaultKind, FwMessage, FwState, ModelInfo, Mode,
+    self, ActionProbs, Counters, FaultCode, FaultKind, FwMessage, FwState, Mode, ModelInfo,
     Odometry, Status, TeleopVelocity, TimeSync,
 };
 use omnidrive_wheel_control::protocol::{self, BusMessage, CanFrame};
@@ -25,7 +25,12 @@ fn finite() -> impl Strategy<Value = f32> {
 }
 
 fn non_finite() -> impl Strategy<Value = f32> {
-    prop_oneof![Just(f32::NAN), Just(f32::INFINITY), Just(f32::NEG_INFINITY), Just(-f32::NAN)]
+    prop_oneof![
+        Just(f32::NAN),
+        Just(f32::INFINITY),
+        Just(f32::NEG_INFINITY),
+        Just(-f32::NAN)
+    ]
 }
 
 fn cansimple_msg() -> impl Strategy<Value = Message> {
@@ -40,8 +45,10 @@ fn cansimple_msg() -> impl Strategy<Value = Message> {
         }),
         Just(Message::Estop),
         Just(Message::GetErrorRequest),
-        (any::<u32>(), any::<u32>())
-            .prop_map(|(a, d)| Message::Error { active_errors: a, disarm_reason: d }),
+        (any::<u32>(), any::<u32>()).prop_map(|(a, d)| Message::Error {
+            active_errors: a,
+            disarm_reason: d
+        }),
         any::<u32>().prop_map(|s| Message::SetAxisState(AxisState(s))),
         Just(Message::GetEncoderEstimatesRequest),
         (finite(), finite()).prop_map(|(pos, vel)| Message::EncoderEstimates { pos, vel }),
@@ -50,8 +57,10 @@ fn cansimple_msg() -> impl Strategy<Value = Message> {
             input_mode: InputMode(i),
         }),
         (finite(), finite()).prop_map(|(vel, torque_ff)| Message::SetInputVel { vel, torque_ff }),
-        (finite(), finite())
-            .prop_map(|(vel_limit, current_limit)| Message::SetLimits { vel_limit, current_limit }),
+        (finite(), finite()).prop_map(|(vel_limit, current_limit)| Message::SetLimits {
+            vel_limit,
+            current_limit
+        }),
         any::<bool>().prop_map(|identify| Message::ClearErrors { identify }),
     ]
 }
@@ -87,19 +96,33 @@ fn fw_msg() -> impl Strategy<Value = FwMessage> {
         (0..=4u8).prop_map(FwMessage::TeleopAction),
         (finite(), finite()).prop_map(|(dx, dy)| FwMessage::TeleopStep { dx, dy }),
         (any::<i16>(), any::<i16>(), any::<i16>()).prop_map(|(a, b, c)| {
-            FwMessage::TeleopVelocity(TeleopVelocity { vx_mm_s: a, vy_mm_s: b, omega_mrad_s: c })
+            FwMessage::TeleopVelocity(TeleopVelocity {
+                vx_mm_s: a,
+                vy_mm_s: b,
+                omega_mrad_s: c,
+            })
         }),
-        (state, mode, proptest::option::of(0..=4u8), kind, 0..=7u8, any::<u16>(), any::<u16>())
-            .prop_map(|(state, mode, last_action, kind, node, frame_seq, inference_us)| {
-                FwMessage::Status(Status {
-                    state,
-                    mode,
-                    last_action,
-                    fault: FaultCode { kind, node },
-                    frame_seq,
-                    inference_us,
-                })
-            }),
+        (
+            state,
+            mode,
+            proptest::option::of(0..=4u8),
+            kind,
+            0..=7u8,
+            any::<u16>(),
+            any::<u16>()
+        )
+            .prop_map(
+                |(state, mode, last_action, kind, node, frame_seq, inference_us)| {
+                    FwMessage::Status(Status {
+                        state,
+                        mode,
+                        last_action,
+                        fault: FaultCode { kind, node },
+                        frame_seq,
+                        inference_us,
+                    })
+                }
+            ),
         any::<[u16; 4]>().prop_map(|c| FwMessage::Counters(Counters {
             rx_ignored: c[0],
             tx_errors: c[1],
@@ -107,17 +130,31 @@ fn fw_msg() -> impl Strategy<Value = FwMessage> {
             overruns: c[3],
         })),
         (any::<i16>(), any::<i16>(), any::<i16>(), any::<u16>()).prop_map(|(x, y, w, s)| {
-            FwMessage::Odometry(Odometry { x_mm: x, y_mm: y, yaw_e4: w, seq: s })
+            FwMessage::Odometry(Odometry {
+                x_mm: x,
+                y_mm: y,
+                yaw_e4: w,
+                seq: s,
+            })
         }),
         any::<[u16; 4]>().prop_map(|q| FwMessage::ActionProbs(ActionProbs { q })),
         (any::<u32>(), any::<u16>(), any::<u16>()).prop_map(|(c, w, h)| {
-            FwMessage::ModelInfo(ModelInfo { blob_crc32: c, input_width: w, input_height: h })
+            FwMessage::ModelInfo(ModelInfo {
+                blob_crc32: c,
+                input_width: w,
+                input_height: h,
+            })
         }),
     ]
 }
 
 fn arbitrary_frame() -> impl Strategy<Value = CanFrame> {
-    (any::<bool>(), any::<u32>(), any::<bool>(), proptest::collection::vec(any::<u8>(), 0..=8))
+    (
+        any::<bool>(),
+        any::<u32>(),
+        any::<bool>(),
+        proptest::collection::vec(any::<u8>(), 0..=8),
+    )
         .prop_map(|(ext, raw, rtr, data)| {
             let id: embedded_can::Id = if ext {
                 ExtendedId::new(raw & 0x1FFF_FFFF).unwrap().into()

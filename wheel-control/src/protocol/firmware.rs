@@ -117,7 +117,10 @@ pub struct FaultCode {
 
 impl FaultCode {
     /// No fault.
-    pub const NONE: Self = Self { kind: FaultKind::None, node: 0 };
+    pub const NONE: Self = Self {
+        kind: FaultKind::None,
+        node: 0,
+    };
 }
 
 /// Firmware status (0x110), sent periodically by the firmware.
@@ -176,7 +179,10 @@ impl ActionProbs {
         let mut q = [0u16; 4];
         for (i, v) in p.iter().enumerate() {
             if !v.is_finite() {
-                return Err(FwEncodeError::NonFinite { id: ids::ACTION_PROBS, field: "probability" });
+                return Err(FwEncodeError::NonFinite {
+                    id: ids::ACTION_PROBS,
+                    field: "probability",
+                });
             }
             q[i] = libm::roundf(v.clamp(0.0, 1.0) * 65535.0) as u16;
         }
@@ -341,7 +347,11 @@ impl fmt::Display for FwEncodeError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             FwEncodeError::NonFinite { id, field } => {
-                write!(f, "{}: `{field}` is NaN or infinite; send a finite value", id_name(*id))
+                write!(
+                    f,
+                    "{}: `{field}` is NaN or infinite; send a finite value",
+                    id_name(*id)
+                )
             }
             FwEncodeError::OutOfRange { id, field } => write!(
                 f,
@@ -412,7 +422,10 @@ impl fmt::Display for FwDecodeError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             FwDecodeError::ExtendedId { id } => {
-                write!(f, "extended id {id:#010x}: firmware messages use 11-bit ids")
+                write!(
+                    f,
+                    "extended id {id:#010x}: firmware messages use 11-bit ids"
+                )
             }
             FwDecodeError::NotFirmwareId { id } => write!(
                 f,
@@ -435,7 +448,11 @@ impl fmt::Display for FwDecodeError {
                 write!(f, "{}: `{field}` is NaN or infinite", id_name(*id))
             }
             FwDecodeError::BadValue { id, field, value } => {
-                write!(f, "{}: `{field}` = {value} has no meaning (see the DBC's VAL_ table)", id_name(*id))
+                write!(
+                    f,
+                    "{}: `{field}` = {value} has no meaning (see the DBC's VAL_ table)",
+                    id_name(*id)
+                )
             }
         }
     }
@@ -444,7 +461,11 @@ impl fmt::Display for FwDecodeError {
 impl core::error::Error for FwDecodeError {}
 
 fn finite(id: u16, field: &'static str, v: f32) -> Result<(), FwEncodeError> {
-    if v.is_finite() { Ok(()) } else { Err(FwEncodeError::NonFinite { id, field }) }
+    if v.is_finite() {
+        Ok(())
+    } else {
+        Err(FwEncodeError::NonFinite { id, field })
+    }
 }
 
 /// Encodes a firmware message into any frame type.
@@ -456,7 +477,10 @@ pub fn encode<F: Frame>(msg: &FwMessage) -> Result<F, FwEncodeError> {
         FwMessage::Estop | FwMessage::Arm | FwMessage::Disarm | FwMessage::ClearFault => {}
         FwMessage::TimeSync(t) => {
             if t.time_us > TIME_SYNC_MAX_US {
-                return Err(FwEncodeError::OutOfRange { id, field: "time_us" });
+                return Err(FwEncodeError::OutOfRange {
+                    id,
+                    field: "time_us",
+                });
             }
             b[..6].copy_from_slice(&t.time_us.to_le_bytes()[..6]);
             b[6..8].copy_from_slice(&t.tick.to_le_bytes());
@@ -464,7 +488,10 @@ pub fn encode<F: Frame>(msg: &FwMessage) -> Result<F, FwEncodeError> {
         FwMessage::SetMode(m) => b[0] = m as u8,
         FwMessage::TeleopAction(a) => {
             if a > MAX_ACTION {
-                return Err(FwEncodeError::OutOfRange { id, field: "action" });
+                return Err(FwEncodeError::OutOfRange {
+                    id,
+                    field: "action",
+                });
             }
             b[0] = a;
         }
@@ -481,10 +508,16 @@ pub fn encode<F: Frame>(msg: &FwMessage) -> Result<F, FwEncodeError> {
         }
         FwMessage::Status(s) => {
             if s.fault.node > 7 {
-                return Err(FwEncodeError::OutOfRange { id, field: "fault.node" });
+                return Err(FwEncodeError::OutOfRange {
+                    id,
+                    field: "fault.node",
+                });
             }
             if s.last_action.is_some_and(|a| a > MAX_ACTION) {
-                return Err(FwEncodeError::OutOfRange { id, field: "last_action" });
+                return Err(FwEncodeError::OutOfRange {
+                    id,
+                    field: "last_action",
+                });
             }
             b[0] = s.state as u8;
             b[1] = s.mode as u8;
@@ -494,7 +527,10 @@ pub fn encode<F: Frame>(msg: &FwMessage) -> Result<F, FwEncodeError> {
             b[6..8].copy_from_slice(&s.inference_us.to_le_bytes());
         }
         FwMessage::Counters(c) => {
-            for (i, v) in [c.rx_ignored, c.tx_errors, c.deadman_trips, c.overruns].iter().enumerate() {
+            for (i, v) in [c.rx_ignored, c.tx_errors, c.deadman_trips, c.overruns]
+                .iter()
+                .enumerate()
+            {
                 b[2 * i..2 * i + 2].copy_from_slice(&v.to_le_bytes());
             }
         }
@@ -529,7 +565,11 @@ fn i16_at(d: &[u8], at: usize) -> i16 {
 
 fn f32_at(id: u16, field: &'static str, d: &[u8], at: usize) -> Result<f32, FwDecodeError> {
     let v = f32::from_le_bytes([d[at], d[at + 1], d[at + 2], d[at + 3]]);
-    if v.is_finite() { Ok(v) } else { Err(FwDecodeError::NonFinite { id, field }) }
+    if v.is_finite() {
+        Ok(v)
+    } else {
+        Err(FwDecodeError::NonFinite { id, field })
+    }
 }
 
 /// Decodes a firmware message, validating id, DLC, frame kind, enum values and
@@ -548,7 +588,11 @@ pub fn decode<F: Frame>(frame: &F) -> Result<FwMessage, FwDecodeError> {
     }
     let d = frame.data();
     if frame.dlc() != expected || d.len() != expected {
-        return Err(FwDecodeError::WrongDlc { id, dlc: frame.dlc(), expected });
+        return Err(FwDecodeError::WrongDlc {
+            id,
+            dlc: frame.dlc(),
+            expected,
+        });
     }
     let bad = |field: &'static str, value: u8| FwDecodeError::BadValue { id, field, value };
     Ok(match id {
@@ -559,7 +603,10 @@ pub fn decode<F: Frame>(frame: &F) -> Result<FwMessage, FwDecodeError> {
         ids::TIME_SYNC => {
             let mut t = [0u8; 8];
             t[..6].copy_from_slice(&d[..6]);
-            FwMessage::TimeSync(TimeSync { time_us: u64::from_le_bytes(t), tick: u16_at(d, 6) })
+            FwMessage::TimeSync(TimeSync {
+                time_us: u64::from_le_bytes(t),
+                tick: u16_at(d, 6),
+            })
         }
         ids::SET_MODE => FwMessage::SetMode(Mode::from_u8(d[0]).ok_or(bad("mode", d[0]))?),
         ids::TELEOP_ACTION => {
@@ -568,9 +615,10 @@ pub fn decode<F: Frame>(frame: &F) -> Result<FwMessage, FwDecodeError> {
             }
             FwMessage::TeleopAction(d[0])
         }
-        ids::TELEOP_STEP => {
-            FwMessage::TeleopStep { dx: f32_at(id, "dx", d, 0)?, dy: f32_at(id, "dy", d, 4)? }
-        }
+        ids::TELEOP_STEP => FwMessage::TeleopStep {
+            dx: f32_at(id, "dx", d, 0)?,
+            dy: f32_at(id, "dy", d, 4)?,
+        },
         ids::TELEOP_VELOCITY => FwMessage::TeleopVelocity(TeleopVelocity {
             vx_mm_s: i16_at(d, 0),
             vy_mm_s: i16_at(d, 2),
@@ -589,7 +637,10 @@ pub fn decode<F: Frame>(frame: &F) -> Result<FwMessage, FwDecodeError> {
                 state,
                 mode,
                 last_action,
-                fault: FaultCode { kind, node: d[3] >> 5 },
+                fault: FaultCode {
+                    kind,
+                    node: d[3] >> 5,
+                },
                 frame_seq: u16_at(d, 4),
                 inference_us: u16_at(d, 6),
             })
@@ -629,7 +680,10 @@ mod tests {
             state: FwState::Fault,
             mode: Mode::Teleop,
             last_action: Some(2),
-            fault: FaultCode { kind: FaultKind::HeartbeatLost, node: 2 },
+            fault: FaultCode {
+                kind: FaultKind::HeartbeatLost,
+                node: 2,
+            },
             frame_seq: 0x1234,
             inference_us: 3100,
         };
@@ -641,14 +695,23 @@ mod tests {
 
     #[test]
     fn time_sync_48_bit() {
-        let t = TimeSync { time_us: 0x0000_A1B2_C3D4_E5F6, tick: 7 };
+        let t = TimeSync {
+            time_us: 0x0000_A1B2_C3D4_E5F6,
+            tick: 7,
+        };
         let f: CanFrame = encode(&FwMessage::TimeSync(t)).unwrap();
         assert_eq!(f.data(), &[0xF6, 0xE5, 0xD4, 0xC3, 0xB2, 0xA1, 7, 0]);
         assert_eq!(decode(&f).unwrap(), FwMessage::TimeSync(t));
-        let too_big = TimeSync { time_us: 1 << 48, tick: 0 };
+        let too_big = TimeSync {
+            time_us: 1 << 48,
+            tick: 0,
+        };
         assert_eq!(
             encode::<CanFrame>(&FwMessage::TimeSync(too_big)),
-            Err(FwEncodeError::OutOfRange { id: ids::TIME_SYNC, field: "time_us" })
+            Err(FwEncodeError::OutOfRange {
+                id: ids::TIME_SYNC,
+                field: "time_us"
+            })
         );
     }
 
@@ -657,16 +720,39 @@ mod tests {
         let f = CanFrame::parse_candump("105#07").unwrap();
         assert_eq!(
             decode(&f),
-            Err(FwDecodeError::BadValue { id: ids::SET_MODE, field: "mode", value: 7 })
+            Err(FwDecodeError::BadValue {
+                id: ids::SET_MODE,
+                field: "mode",
+                value: 7
+            })
         );
         let f = CanFrame::parse_candump("106#05").unwrap();
-        assert!(matches!(decode(&f), Err(FwDecodeError::BadValue { field: "action", .. })));
+        assert!(matches!(
+            decode(&f),
+            Err(FwDecodeError::BadValue {
+                field: "action",
+                ..
+            })
+        ));
         let f = CanFrame::parse_candump("102#00").unwrap();
-        assert_eq!(decode(&f), Err(FwDecodeError::WrongDlc { id: ids::ARM, dlc: 1, expected: 0 }));
+        assert_eq!(
+            decode(&f),
+            Err(FwDecodeError::WrongDlc {
+                id: ids::ARM,
+                dlc: 1,
+                expected: 0
+            })
+        );
         let f = CanFrame::parse_candump("10F#").unwrap();
         assert_eq!(decode(&f), Err(FwDecodeError::UnknownId { id: 0x10F }));
         let f = CanFrame::parse_candump("107#0000807F00000000").unwrap();
-        assert_eq!(decode(&f), Err(FwDecodeError::NonFinite { id: ids::TELEOP_STEP, field: "dx" }));
+        assert_eq!(
+            decode(&f),
+            Err(FwDecodeError::NonFinite {
+                id: ids::TELEOP_STEP,
+                field: "dx"
+            })
+        );
         assert_eq!(
             ActionProbs::from_probs([0.25, 0.5, 1.5, -1.0]).unwrap().q,
             [16384, 32768, 65535, 0]

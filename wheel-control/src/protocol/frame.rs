@@ -41,13 +41,18 @@ impl CanFrame {
             Some((_, f)) => f,
             None => text,
         };
-        let (id_s, data_s) = frame_part.split_once('#').ok_or(CandumpError::MissingHash)?;
+        let (id_s, data_s) = frame_part
+            .split_once('#')
+            .ok_or(CandumpError::MissingHash)?;
         if id_s.is_empty() || !id_s.bytes().all(|b| b.is_ascii_hexdigit()) {
             return Err(CandumpError::BadId);
         }
         let raw = u32::from_str_radix(id_s, 16).map_err(|_| CandumpError::BadId)?;
         let id: Id = match id_s.len() {
-            3 => StandardId::new(raw as u16).filter(|_| raw <= 0x7FF).ok_or(CandumpError::BadId)?.into(),
+            3 => StandardId::new(raw as u16)
+                .filter(|_| raw <= 0x7FF)
+                .ok_or(CandumpError::BadId)?
+                .into(),
             8 => ExtendedId::new(raw).ok_or(CandumpError::BadId)?.into(),
             _ => return Err(CandumpError::BadId),
         };
@@ -102,8 +107,14 @@ pub fn parse_candump_log_line(line: &str) -> Result<(u64, &str, CanFrame), Candu
     }
     let secs: u64 = secs.parse().map_err(|_| CandumpError::BadTimestamp)?;
     let frac: u64 = frac.parse().map_err(|_| CandumpError::BadTimestamp)?;
-    let t_us = secs.checked_mul(1_000_000).and_then(|s| s.checked_add(frac)).ok_or(CandumpError::BadTimestamp)?;
-    let (iface, frame) = rest.trim_start().split_once(' ').ok_or(CandumpError::MissingHash)?;
+    let t_us = secs
+        .checked_mul(1_000_000)
+        .and_then(|s| s.checked_add(frac))
+        .ok_or(CandumpError::BadTimestamp)?;
+    let (iface, frame) = rest
+        .trim_start()
+        .split_once(' ')
+        .ok_or(CandumpError::MissingHash)?;
     Ok((t_us, iface, CanFrame::parse_candump(frame)?))
 }
 
@@ -114,7 +125,14 @@ pub fn write_candump_log_line(
     iface: &str,
     frame: &CanFrame,
 ) -> fmt::Result {
-    write!(out, "({}.{:06}) {} {}", t_us / 1_000_000, t_us % 1_000_000, iface, frame)
+    write!(
+        out,
+        "({}.{:06}) {} {}",
+        t_us / 1_000_000,
+        t_us % 1_000_000,
+        iface,
+        frame
+    )
 }
 
 /// Why a candump text could not be parsed.
@@ -136,10 +154,16 @@ impl fmt::Display for CandumpError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.write_str(match self {
             CandumpError::MissingHash => "expected `ID#DATA` (candump format), found no `#`",
-            CandumpError::BadId => "the id must be 3 hex digits (<= 7FF) or 8 hex digits (<= 1FFFFFFF)",
-            CandumpError::BadData => "the data must be pairs of hex digits, or `R`/`R<dlc>` for a remote frame",
+            CandumpError::BadId => {
+                "the id must be 3 hex digits (<= 7FF) or 8 hex digits (<= 1FFFFFFF)"
+            }
+            CandumpError::BadData => {
+                "the data must be pairs of hex digits, or `R`/`R<dlc>` for a remote frame"
+            }
             CandumpError::TooLong => "classic CAN frames carry at most 8 data bytes",
-            CandumpError::BadTimestamp => "a candump -L line starts with `(seconds.micros)`, 6 digits after the point",
+            CandumpError::BadTimestamp => {
+                "a candump -L line starts with `(seconds.micros)`, 6 digits after the point"
+            }
         })
     }
 }
@@ -153,14 +177,24 @@ impl Frame for CanFrame {
         }
         let mut buf = [0u8; 8];
         buf[..data.len()].copy_from_slice(data);
-        Some(Self { id: id.into(), dlc: data.len() as u8, rtr: false, data: buf })
+        Some(Self {
+            id: id.into(),
+            dlc: data.len() as u8,
+            rtr: false,
+            data: buf,
+        })
     }
 
     fn new_remote(id: impl Into<Id>, dlc: usize) -> Option<Self> {
         if dlc > 8 {
             return None;
         }
-        Some(Self { id: id.into(), dlc: dlc as u8, rtr: true, data: [0; 8] })
+        Some(Self {
+            id: id.into(),
+            dlc: dlc as u8,
+            rtr: true,
+            data: [0; 8],
+        })
     }
 
     fn is_extended(&self) -> bool {
@@ -180,7 +214,11 @@ impl Frame for CanFrame {
     }
 
     fn data(&self) -> &[u8] {
-        if self.rtr { &[] } else { &self.data[..self.dlc as usize] }
+        if self.rtr {
+            &[]
+        } else {
+            &self.data[..self.dlc as usize]
+        }
     }
 }
 
@@ -192,7 +230,11 @@ impl fmt::Display for CanFrame {
             Id::Extended(e) => write!(f, "{:08X}#", e.as_raw())?,
         }
         if self.rtr {
-            if self.dlc == 0 { f.write_str("R") } else { write!(f, "R{}", self.dlc) }
+            if self.dlc == 0 {
+                f.write_str("R")
+            } else {
+                write!(f, "R{}", self.dlc)
+            }
         } else {
             for b in self.data() {
                 write!(f, "{b:02X}")?;
@@ -230,16 +272,31 @@ mod tests {
 
     #[test]
     fn candump_round_trip() {
-        for s in ["041#0000000008000000", "049#R8", "062#", "12345678#DEAD", "7FF#R"] {
+        for s in [
+            "041#0000000008000000",
+            "049#R8",
+            "062#",
+            "12345678#DEAD",
+            "7FF#R",
+        ] {
             let f = CanFrame::parse_candump(s).unwrap();
             let mut b = Buf { b: [0; 96], n: 0 };
             fmt::write(&mut b, format_args!("{f}")).unwrap();
             assert_eq!(core::str::from_utf8(&b.b[..b.n]).unwrap(), s);
         }
         assert_eq!(CanFrame::parse_candump("800#00"), Err(CandumpError::BadId));
-        assert_eq!(CanFrame::parse_candump("02D#000"), Err(CandumpError::BadData));
-        assert_eq!(CanFrame::parse_candump("02D#000000000000000000"), Err(CandumpError::TooLong));
-        assert_eq!(CanFrame::parse_candump("02D"), Err(CandumpError::MissingHash));
+        assert_eq!(
+            CanFrame::parse_candump("02D#000"),
+            Err(CandumpError::BadData)
+        );
+        assert_eq!(
+            CanFrame::parse_candump("02D#000000000000000000"),
+            Err(CandumpError::TooLong)
+        );
+        assert_eq!(
+            CanFrame::parse_candump("02D"),
+            Err(CandumpError::MissingHash)
+        );
     }
 
     #[test]
@@ -249,6 +306,9 @@ mod tests {
         write_candump_log_line(&mut b, 12_000_345, "vcan0", &f).unwrap();
         let line = core::str::from_utf8(&b.b[..b.n]).unwrap();
         assert_eq!(line, "(12.000345) vcan0 02D#000020C00000803E");
-        assert_eq!(parse_candump_log_line(line).unwrap(), (12_000_345, "vcan0", f));
+        assert_eq!(
+            parse_candump_log_line(line).unwrap(),
+            (12_000_345, "vcan0", f)
+        );
     }
 }

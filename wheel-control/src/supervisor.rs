@@ -1,0 +1,876 @@
+//! The safety supervisor: a pure state machine between the control loop and the
+//! motor controllers. Time is injected (`now`, µs, from any monotonic or virtual
+//! clock), frames go in through [`Supervisor::on_frame`] and come out of
+//! [`Supervisor::tick`] into a caller-owned [`FrameSink`]. No allocation, no I/O,
+//! no clock reads, so lockstep HIL runs are bit-for-bit replayable.
+//!
+//! # States
+//!
+//! ```text
+//!            arm()                 all heartbeats CLOSED_LOOP, no error
+//! Disarmed ────────▶ Arming ───────────────────────────────────────▶ Running
+//!    ▲                 │ timeout (arming_timeout_us)                   │
+//!    │ clear()         ▼                                               │ heartbeat lost, axis error,
+//!    └──────────── Fault (latched) ◀───────────────────────────────────┤ left closed loop, comms error
+//!    └──────────── EStop (latched) ◀───────────────────────────────────┘ host/bus e-stop, ESTOP_REQUESTED
+//! ```
+//!
+//! * **Disarmed**: nothing is sent (no setpoint is ever sent before `arm()`),
+//!   except one stop burst right after a `disarm()`.
+//! * **Arming**: the first tick sends, to every node, `Clear_Errors`,
+//!   `Set_Controller_Mode(VELOCITY, input_mode)`, `Set_Input_Vel(0, 0)` and
+//!   `Set_Axis_State(CLOSED_LOOP_CONTROL)`; later ticks send `Set_Input_Vel(0, 0)`
+//!   (which also feeds the ODrive watchdog). It moves to Running once every node
+//!   has sent a heartbeat *after* the sequence went out that reports
+//!   CLOSED_LOOP_CONTROL with axis error 0. Heartbeat errors seen while arming are
+//!   not latched (they may predate the Clear_Errors); if the nodes are not ready
+//!   within `arming_timeout_us`, it latches `Fault(ArmingTimeout)`.
+//! * **Running**: every tick sends one `Set_Input_Vel` per node: the caller's
+//!   latest setpoint, or zero if it is older than `deadman_timeout_us` (deadman:
+//!   zero velocity on the first tick after the timeout; the supervisor stays
+//!   Running and resumes with the next fresh setpoint).
+//! * **Fault** / **EStop** are latched: only [`Supervisor::clear`] (host
+//!   `Fw_Clear_Fault`) leaves them, to Disarmed, and a new `arm()` is needed (whose
+//!   `Clear_Errors` clears the ODrives' own error). On entry a *stop burst* goes out
+//!   on the next tick: EStop sends `Estop` to every node, then both send
+//!   `Set_Input_Vel(0, 0)` to every node, then `Set_Axis_State(IDLE)` to every node.
+//!   The burst is repeated once per heartbeat period while any node's last
+//!   heartbeat does not report IDLE.
+//!
+//! # Timeouts and triggers (Running)
+//!
+//! | trigger | detected | result |
+//! |---|---|---|
+//! | no fresh setpoint for `deadman_timeout_us` | next tick | zero velocity |
+//! | a node's heartbeat silent > 3 × `heartbeat_period_us` | next tick | Fault(HeartbeatLost), stop burst that tick |
+//! | heartbeat with axis error ≠ 0 | on the frame | Fault(AxisError), stop burst next tick |
+//! | heartbeat state ≠ CLOSED_LOOP | on the frame | Fault(LeftClosedLoop), stop burst next tick |
+//! | axis error bit `ESTOP_REQUESTED` (0x02000000) | on the frame | EStop(Axis) |
+//! | CANSimple `Estop` from any node 0..=7 (any state) | on the frame | EStop(Bus) |
+//! | host `Fw_Estop` / [`Supervisor::estop`] (any state) | immediately | EStop(Host) |
+//! | write error / bus-off ([`Supervisor::on_tx_error`]) | immediately | Fault(Comms) |
+//!
+//! Frames that fail to decode, or come from a node id 0..=7 that is not configured,
+//! are ignored and counted by reason in [`RxCounters`]. Non-finite or
+//! out-of-bound setpoints are rejected *and* drop the current setpoint, so the
+//! next tick sends zero.
+
+pub mod config;
+pub mod sink;
+
+use core::fmt;
+
+use embedded_can::Frame;
+
+pub use config::{ConfigError, HEARTBEAT_LOSS_PERIODS, SupervisorConfig};
+pub use sink::{FrameBuf, FrameSink, SinkFull};
+
+use crate::cansimple::{
+    self, AXIS_ERROR_ESTOP_REQUESTED, AxisState, ControlMode, Heartbeat, Message, NodeId,
+};
+use crate::protocol::firmware::{self, FaultCode, FaultKind, FwMessage, FwState, TimeSync};
+use crate::protocol::{self, BusMessage, Rejection};
+
+/// Number of wheels (and motor nodes) the supervisor drives.
+pub const WHEELS: usize = 3;
+
+/// Most frames one [`Supervisor::tick`] can emit (the arming sequence: 4 per node).
+pub const MAX_FRAMES_PER_TICK: usize = 4 * WHEELS;
+
+/// A frame buffer sized for one tick.
+pub type TickBuf<F> = FrameBuf<F, MAX_FRAMES_PER_TICK>;
+
+/// Why the supervisor latched a fault.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Fault {
+    /// A node's heartbeat was silent for `silent_us` > 3 heartbeat periods.
+    HeartbeatLost {
+        /// Node id.
+        node: u8,
+        /// How long it had been silent when detected, µs.
+        silent_us: u64,
+    },
+    /// A node reported an axis error.
+    AxisError {
+        /// Node id.
+        node: u8,
+        /// The axis error bits.
+        error: u32,
+    },
+    /// A node left closed-loop control while running.
+    LeftClosedLoop {
+        /// Node id.
+        node: u8,
+        /// The state it reported.
+        state: u8,
+    },
+    /// Not every node reached closed loop in time; bit i set = wheel i not ready.
+    ArmingTimeout {
+        /// Bit mask of wheels that were not ready.
+        not_ready: u8,
+    },
+    /// The caller reported a transmit failure.
+    Comms(TxError),
+}
+
+/// What requested the e-stop.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum EStopSource {
+    /// The host (`Fw_Estop` frame or [`Supervisor::estop`]).
+    Host,
+    /// A CANSimple `Estop` frame for this node id was seen on the bus.
+    Bus {
+        /// Node id in the frame.
+        node: u8,
+    },
+    /// A node reported the `ESTOP_REQUESTED` axis error.
+    Axis {
+        /// Node id.
+        node: u8,
+    },
+}
+
+/// Supervisor state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum State {
+    /// Nothing commanded.
+    Disarmed,
+    /// Arming sequence in progress.
+    Arming,
+    /// Setpoints sent every tick.
+    Running,
+    /// Latched fault.
+    Fault(Fault),
+    /// Latched e-stop.
+    EStop(EStopSource),
+}
+
+impl State {
+    /// True for Fault and EStop.
+    pub fn is_latched(&self) -> bool {
+        matches!(self, State::Fault(_) | State::EStop(_))
+    }
+
+    /// The state code sent in `Fw_Status`.
+    pub fn wire_state(&self) -> FwState {
+        match self {
+            State::Disarmed => FwState::Disarmed,
+            State::Arming => FwState::Arming,
+            State::Running => FwState::Running,
+            State::Fault(_) => FwState::Fault,
+            State::EStop(_) => FwState::EStop,
+        }
+    }
+
+    /// The fault code sent in `Fw_Status`.
+    pub fn fault_code(&self) -> FaultCode {
+        let (kind, node) = match *self {
+            State::Disarmed | State::Arming | State::Running => return FaultCode::NONE,
+            State::Fault(Fault::HeartbeatLost { node, .. }) => (FaultKind::HeartbeatLost, node),
+            State::Fault(Fault::AxisError { node, .. }) => (FaultKind::AxisError, node),
+            State::Fault(Fault::LeftClosedLoop { node, .. }) => (FaultKind::LeftClosedLoop, node),
+            State::Fault(Fault::ArmingTimeout { .. }) => (FaultKind::ArmingTimeout, 0),
+            State::Fault(Fault::Comms(_)) => (FaultKind::Comms, 0),
+            State::EStop(EStopSource::Host) => (FaultKind::EstopHost, 0),
+            State::EStop(EStopSource::Bus { node }) => (FaultKind::EstopBus, node),
+            State::EStop(EStopSource::Axis { node }) => (FaultKind::EstopAxis, node),
+        };
+        FaultCode { kind, node }
+    }
+}
+
+/// A transmit failure reported by the caller's CAN driver.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TxError {
+    /// The controller went bus-off.
+    BusOff,
+    /// A write failed (queue full, interface down, ...).
+    WriteFailed,
+}
+
+/// Ignored received frames, one counter per reason, plus transmit-side counts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct RxCounters {
+    /// 29-bit ids.
+    pub extended_id: u32,
+    /// DLC did not match the message.
+    pub wrong_dlc: u32,
+    /// Node id not configured, or id outside the project's map.
+    pub unknown_node: u32,
+    /// Unknown CANSimple command or unassigned firmware id.
+    pub unknown_command: u32,
+    /// NaN/infinite float fields.
+    pub non_finite: u32,
+    /// RTR frames where none are allowed.
+    pub unexpected_remote: u32,
+    /// Enumerated fields with no meaning.
+    pub bad_value: u32,
+}
+
+impl RxCounters {
+    /// All ignored frames together.
+    pub fn total(&self) -> u32 {
+        self.extended_id
+            .saturating_add(self.wrong_dlc)
+            .saturating_add(self.unknown_node)
+            .saturating_add(self.unknown_command)
+            .saturating_add(self.non_finite)
+            .saturating_add(self.unexpected_remote)
+            .saturating_add(self.bad_value)
+    }
+
+    fn count(&mut self, r: Rejection) {
+        let c = match r {
+            Rejection::ExtendedId => &mut self.extended_id,
+            Rejection::WrongDlc => &mut self.wrong_dlc,
+            Rejection::UnknownNode => &mut self.unknown_node,
+            Rejection::UnknownCommand => &mut self.unknown_command,
+            Rejection::NonFinite => &mut self.non_finite,
+            Rejection::UnexpectedRemote => &mut self.unexpected_remote,
+            Rejection::BadValue => &mut self.bad_value,
+        };
+        *c = c.saturating_add(1);
+    }
+}
+
+/// Supervisor-side event counters.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct EventCounters {
+    /// Times the deadman replaced a stale setpoint by zero.
+    pub deadman_trips: u32,
+    /// Setpoints rejected (non-finite or above `max_wheel_rev_s`).
+    pub rejected_setpoints: u32,
+    /// Frames emitted by `tick`.
+    pub tx_frames: u32,
+    /// Frames that did not fit the sink.
+    pub tx_dropped: u32,
+    /// Transmit failures reported through `on_tx_error`.
+    pub tx_errors: u32,
+    /// `now` values smaller than an earlier one (clamped).
+    pub time_backwards: u32,
+}
+
+/// What the supervisor knows about one node.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct NodeHealth {
+    /// Time of the last heartbeat, µs.
+    pub last_heartbeat_us: Option<u64>,
+    /// The last heartbeat.
+    pub last_heartbeat: Option<Heartbeat>,
+    /// The last encoder estimate (pos rev, vel rev/s) and its time.
+    pub last_encoder: Option<(f32, f32, u64)>,
+}
+
+/// What [`Supervisor::on_frame`] found in a frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Inbound {
+    /// A heartbeat from a configured node (health updated, faults checked).
+    Heartbeat {
+        /// Wheel index.
+        wheel: usize,
+    },
+    /// An encoder estimate from a configured node, for odometry.
+    Encoder {
+        /// Wheel index.
+        wheel: usize,
+        /// Position, rev.
+        pos_rev: f32,
+        /// Velocity, rev/s.
+        vel_rev_s: f32,
+    },
+    /// A host command the supervisor acted on itself (arm, disarm, clear, e-stop),
+    /// with the outcome.
+    Handled {
+        /// The command.
+        cmd: FwMessage,
+        /// Whether it was accepted.
+        result: Result<(), CommandError>,
+    },
+    /// A host command for the caller (mode, teleop).
+    HostCommand(FwMessage),
+    /// A lockstep time/sync frame.
+    Sync(TimeSync),
+    /// A CANSimple e-stop seen on the bus (the supervisor latched EStop).
+    BusEstop {
+        /// Node id in the frame.
+        node: u8,
+    },
+    /// A valid frame the supervisor has no use for (e.g. another master's
+    /// commands, firmware reports).
+    Other(BusMessage),
+    /// The frame was ignored and counted.
+    Ignored(Rejection),
+}
+
+/// Why a command was refused.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CommandError {
+    /// `arm` while a fault or e-stop is latched.
+    Latched(State),
+    /// `clear` with nothing latched.
+    NothingToClear(State),
+}
+
+impl fmt::Display for CommandError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            CommandError::Latched(s) => write!(
+                f,
+                "cannot arm while {s:?} is latched; send Clear_Fault (0x104) first, then Arm"
+            ),
+            CommandError::NothingToClear(s) => {
+                write!(
+                    f,
+                    "nothing to clear: state is {s:?}, no fault or e-stop is latched"
+                )
+            }
+        }
+    }
+}
+
+impl core::error::Error for CommandError {}
+
+/// Why a setpoint was refused.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum SetpointError {
+    /// Not Running: setpoints are only taken while Running (never sent otherwise).
+    NotRunning(State),
+    /// A value is NaN or infinite.
+    NonFinite {
+        /// Wheel index.
+        wheel: usize,
+    },
+    /// |value| exceeds `max_wheel_rev_s`.
+    TooFast {
+        /// Wheel index.
+        wheel: usize,
+        /// The value, rev/s.
+        rev_s: f32,
+    },
+}
+
+impl fmt::Display for SetpointError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            SetpointError::NotRunning(s) => {
+                write!(
+                    f,
+                    "setpoint ignored: supervisor is {s:?}, not Running; arm first"
+                )
+            }
+            SetpointError::NonFinite { wheel } => write!(
+                f,
+                "wheel {wheel}: setpoint is NaN or infinite; rejected, wheels get zero this tick"
+            ),
+            SetpointError::TooFast { wheel, rev_s } => write!(
+                f,
+                "wheel {wheel}: setpoint {rev_s} rev/s exceeds max_wheel_rev_s; rejected, wheels \
+                 get zero this tick (clamp in the motion layer)"
+            ),
+        }
+    }
+}
+
+impl core::error::Error for SetpointError {}
+
+/// Why [`Supervisor::tick`] could not emit everything.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TickError {
+    /// The sink filled up; `dropped` frames were lost (a pending stop burst is
+    /// retried next tick).
+    SinkFull {
+        /// Frames not emitted.
+        dropped: usize,
+    },
+}
+
+impl fmt::Display for TickError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            TickError::SinkFull { dropped } => write!(
+                f,
+                "{dropped} frame(s) did not fit the sink; give tick() room for \
+                 MAX_FRAMES_PER_TICK ({MAX_FRAMES_PER_TICK}) frames"
+            ),
+        }
+    }
+}
+
+impl core::error::Error for TickError {}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Pending {
+    None,
+    Stop,
+}
+
+/// The supervisor. Build with [`Supervisor::new`]; see the module docs.
+#[derive(Debug, Clone)]
+pub struct Supervisor {
+    cfg: SupervisorConfig,
+    nodes: [NodeId; WHEELS],
+    state: State,
+    now: u64,
+    arm_sent_at: Option<u64>,
+    pending: Pending,
+    last_burst_at: Option<u64>,
+    health: [NodeHealth; WHEELS],
+    setpoint: [f32; WHEELS],
+    setpoint_at: Option<u64>,
+    deadman_active: bool,
+    rx: RxCounters,
+    ev: EventCounters,
+}
+
+struct Emitter<'a, F, S: FrameSink<F>> {
+    sink: &'a mut S,
+    sent: u32,
+    dropped: usize,
+    _f: core::marker::PhantomData<F>,
+}
+
+impl<F: Frame, S: FrameSink<F>> Emitter<'_, F, S> {
+    fn send(&mut self, node: NodeId, msg: &Message) {
+        // Only constant or validated finite values reach here, so encoding cannot
+        // fail for a conforming frame type; a refusing frame type counts as dropped.
+        match cansimple::encode::<F>(node, msg) {
+            Ok(f) => match self.sink.push(f) {
+                Ok(()) => self.sent += 1,
+                Err(SinkFull) => self.dropped += 1,
+            },
+            Err(_) => self.dropped += 1,
+        }
+    }
+}
+
+const ZERO_VEL: Message = Message::SetInputVel {
+    vel: 0.0,
+    torque_ff: 0.0,
+};
+
+impl Supervisor {
+    /// A Disarmed supervisor, or why the config is unusable.
+    pub fn new(cfg: SupervisorConfig) -> Result<Self, ConfigError> {
+        cfg.validate()?;
+        let mut nodes =
+            [NodeId::new(0).ok_or(ConfigError::NodeOutOfRange { wheel: 0, node: 0 })?; WHEELS];
+        for (i, n) in cfg.nodes.iter().enumerate() {
+            nodes[i] = NodeId::new(*n).ok_or(ConfigError::NodeOutOfRange { wheel: i, node: *n })?;
+        }
+        Ok(Self {
+            cfg,
+            nodes,
+            state: State::Disarmed,
+            now: 0,
+            arm_sent_at: None,
+            pending: Pending::None,
+            last_burst_at: None,
+            health: [NodeHealth::default(); WHEELS],
+            setpoint: [0.0; WHEELS],
+            setpoint_at: None,
+            deadman_active: false,
+            rx: RxCounters::default(),
+            ev: EventCounters::default(),
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &SupervisorConfig {
+        &self.cfg
+    }
+    /// Current state.
+    pub fn state(&self) -> State {
+        self.state
+    }
+    /// Ignored-frame counters.
+    pub fn rx_counters(&self) -> &RxCounters {
+        &self.rx
+    }
+    /// Event counters.
+    pub fn event_counters(&self) -> &EventCounters {
+        &self.ev
+    }
+    /// Health of wheel `i` (0..3), `None` if out of range.
+    pub fn node_health(&self, wheel: usize) -> Option<&NodeHealth> {
+        self.health.get(wheel)
+    }
+    /// True while Running and the deadman is holding the wheels at zero.
+    pub fn deadman_active(&self) -> bool {
+        self.deadman_active
+    }
+
+    /// The firmware counters message from the supervisor's counters.
+    pub fn counters_message(&self, overruns: u16) -> firmware::Counters {
+        let sat = |v: u32| v.min(u16::MAX as u32) as u16;
+        firmware::Counters {
+            rx_ignored: sat(self.rx.total()),
+            tx_errors: sat(self.ev.tx_errors.saturating_add(self.ev.tx_dropped)),
+            deadman_trips: sat(self.ev.deadman_trips),
+            overruns,
+        }
+    }
+
+    fn clock(&mut self, now: u64) -> u64 {
+        if now < self.now {
+            self.ev.time_backwards = self.ev.time_backwards.saturating_add(1);
+        } else {
+            self.now = now;
+        }
+        self.now
+    }
+
+    fn wheel_of(&self, node: NodeId) -> Option<usize> {
+        self.nodes.iter().position(|n| *n == node)
+    }
+
+    fn latch(&mut self, s: State) {
+        let take = match (self.state, s) {
+            // The first latched cause is kept...
+            (State::Fault(_), State::Fault(_)) | (State::EStop(_), _) => false,
+            // ...except that an e-stop outranks a fault (it also sends Estop).
+            _ => true,
+        };
+        if take {
+            self.state = s;
+            self.pending = Pending::Stop;
+            self.setpoint_at = None;
+            self.deadman_active = false;
+        }
+    }
+
+    /// Requests arming: Disarmed → Arming (the sequence goes out on the next
+    /// tick). A no-op in Arming/Running; refused while latched.
+    pub fn arm(&mut self, now: u64) -> Result<(), CommandError> {
+        self.clock(now);
+        match self.state {
+            State::Disarmed => {
+                self.state = State::Arming;
+                self.arm_sent_at = None;
+                self.pending = Pending::None;
+                self.setpoint_at = None;
+                Ok(())
+            }
+            State::Arming | State::Running => Ok(()),
+            s => Err(CommandError::Latched(s)),
+        }
+    }
+
+    /// Arming/Running → Disarmed with a stop burst on the next tick. A no-op when
+    /// Disarmed; a latched state stays latched (use `clear`).
+    pub fn disarm(&mut self, now: u64) {
+        self.clock(now);
+        if matches!(self.state, State::Arming | State::Running) {
+            self.state = State::Disarmed;
+            self.pending = Pending::Stop;
+            self.setpoint_at = None;
+            self.deadman_active = false;
+        }
+    }
+
+    /// Latches EStop (from any state).
+    pub fn estop(&mut self, now: u64, source: EStopSource) {
+        self.clock(now);
+        self.latch(State::EStop(source));
+    }
+
+    /// Leaves a latched Fault/EStop for Disarmed; `arm` is needed to drive again.
+    pub fn clear(&mut self, now: u64) -> Result<(), CommandError> {
+        self.clock(now);
+        if self.state.is_latched() {
+            self.state = State::Disarmed;
+            self.pending = Pending::None;
+            self.last_burst_at = None;
+            Ok(())
+        } else {
+            Err(CommandError::NothingToClear(self.state))
+        }
+    }
+
+    /// Reports a transmit failure or bus-off from the CAN driver: latches
+    /// Fault(Comms) (an e-stop stays an e-stop) and retries the stop burst.
+    pub fn on_tx_error(&mut self, now: u64, err: TxError) {
+        self.clock(now);
+        self.ev.tx_errors = self.ev.tx_errors.saturating_add(1);
+        self.latch(State::Fault(Fault::Comms(err)));
+    }
+
+    /// Gives the wheel setpoints (rev/s, index = wheel) for the next ticks. Only
+    /// taken while Running; non-finite or too-fast values are rejected and drop
+    /// the current setpoint (zero goes out on the next tick).
+    pub fn set_wheel_setpoints(
+        &mut self,
+        now: u64,
+        rev_s: [f32; WHEELS],
+    ) -> Result<(), SetpointError> {
+        let now = self.clock(now);
+        if self.state != State::Running {
+            return Err(SetpointError::NotRunning(self.state));
+        }
+        for (wheel, &v) in rev_s.iter().enumerate() {
+            let err = if !v.is_finite() {
+                Some(SetpointError::NonFinite { wheel })
+            } else if v.abs() > self.cfg.max_wheel_rev_s {
+                Some(SetpointError::TooFast { wheel, rev_s: v })
+            } else {
+                None
+            };
+            if let Some(e) = err {
+                self.ev.rejected_setpoints = self.ev.rejected_setpoints.saturating_add(1);
+                self.setpoint_at = None;
+                return Err(e);
+            }
+        }
+        self.setpoint = rev_s;
+        self.setpoint_at = Some(now);
+        self.deadman_active = false;
+        Ok(())
+    }
+
+    /// Feeds one received frame (any frame on the bus).
+    pub fn on_frame<F: Frame>(&mut self, now: u64, frame: &F) -> Inbound {
+        let now = self.clock(now);
+        let msg = match protocol::decode_bus(frame) {
+            Ok(m) => m,
+            Err(e) => {
+                let r = e.rejection();
+                self.rx.count(r);
+                return Inbound::Ignored(r);
+            }
+        };
+        match msg {
+            BusMessage::Motor {
+                node,
+                msg: Message::Estop,
+            } => {
+                self.latch(State::EStop(EStopSource::Bus { node: node.get() }));
+                Inbound::BusEstop { node: node.get() }
+            }
+            BusMessage::Motor { node, msg } => {
+                let Some(wheel) = self.wheel_of(node) else {
+                    self.rx.count(Rejection::UnknownNode);
+                    return Inbound::Ignored(Rejection::UnknownNode);
+                };
+                match msg {
+                    Message::Heartbeat(hb) => {
+                        self.on_heartbeat(now, wheel, hb);
+                        Inbound::Heartbeat { wheel }
+                    }
+                    Message::EncoderEstimates { pos, vel } => {
+                        self.health[wheel].last_encoder = Some((pos, vel, now));
+                        Inbound::Encoder {
+                            wheel,
+                            pos_rev: pos,
+                            vel_rev_s: vel,
+                        }
+                    }
+                    other => Inbound::Other(BusMessage::Motor { node, msg: other }),
+                }
+            }
+            BusMessage::Firmware(cmd) => match cmd {
+                FwMessage::Estop => {
+                    self.latch(State::EStop(EStopSource::Host));
+                    Inbound::Handled {
+                        cmd,
+                        result: Ok(()),
+                    }
+                }
+                FwMessage::Arm => Inbound::Handled {
+                    cmd,
+                    result: self.arm(now),
+                },
+                FwMessage::Disarm => {
+                    self.disarm(now);
+                    Inbound::Handled {
+                        cmd,
+                        result: Ok(()),
+                    }
+                }
+                FwMessage::ClearFault => Inbound::Handled {
+                    cmd,
+                    result: self.clear(now),
+                },
+                FwMessage::TimeSync(t) => Inbound::Sync(t),
+                FwMessage::SetMode(_)
+                | FwMessage::TeleopAction(_)
+                | FwMessage::TeleopStep { .. }
+                | FwMessage::TeleopVelocity(_) => Inbound::HostCommand(cmd),
+                other => Inbound::Other(BusMessage::Firmware(other)),
+            },
+        }
+    }
+
+    fn on_heartbeat(&mut self, now: u64, wheel: usize, hb: Heartbeat) {
+        self.health[wheel].last_heartbeat_us = Some(now);
+        self.health[wheel].last_heartbeat = Some(hb);
+        let node = self.nodes[wheel].get();
+        match self.state {
+            State::Running => {
+                if hb.axis_error & AXIS_ERROR_ESTOP_REQUESTED != 0 {
+                    self.latch(State::EStop(EStopSource::Axis { node }));
+                } else if hb.axis_error != 0 {
+                    self.latch(State::Fault(Fault::AxisError {
+                        node,
+                        error: hb.axis_error,
+                    }));
+                } else if hb.state() != AxisState::CLOSED_LOOP_CONTROL {
+                    self.latch(State::Fault(Fault::LeftClosedLoop {
+                        node,
+                        state: hb.axis_state,
+                    }));
+                }
+            }
+            State::Arming if self.ready_mask() == 0 => {
+                self.state = State::Running;
+                self.setpoint_at = None;
+                self.deadman_active = true;
+            }
+            _ => {}
+        }
+    }
+
+    /// Bit i set = wheel i has not yet sent a closed-loop, error-free heartbeat
+    /// since the arming sequence went out.
+    fn ready_mask(&self) -> u8 {
+        let Some(sent) = self.arm_sent_at else {
+            return (1 << WHEELS) - 1;
+        };
+        let mut mask = 0u8;
+        for (i, h) in self.health.iter().enumerate() {
+            let ok = matches!((h.last_heartbeat_us, h.last_heartbeat),
+                (Some(t), Some(hb)) if t > sent && hb.is_closed_loop_ok());
+            if !ok {
+                mask |= 1 << i;
+            }
+        }
+        mask
+    }
+
+    fn stop_burst<F: Frame, S: FrameSink<F>>(&mut self, now: u64, out: &mut Emitter<'_, F, S>) {
+        let before = out.dropped;
+        if matches!(self.state, State::EStop(_)) {
+            for n in self.nodes {
+                out.send(n, &Message::Estop);
+            }
+        }
+        for n in self.nodes {
+            out.send(n, &ZERO_VEL);
+        }
+        for n in self.nodes {
+            out.send(n, &Message::SetAxisState(AxisState::IDLE));
+        }
+        self.last_burst_at = Some(now);
+        self.pending = if out.dropped > before {
+            Pending::Stop
+        } else {
+            Pending::None
+        };
+    }
+
+    /// One control tick at `now`: checks timeouts and writes this tick's frames
+    /// into `out` (at most [`MAX_FRAMES_PER_TICK`]). Returns the number emitted.
+    pub fn tick<F: Frame, S: FrameSink<F>>(
+        &mut self,
+        now: u64,
+        out: &mut S,
+    ) -> Result<usize, TickError> {
+        let now = self.clock(now);
+        let mut em = Emitter {
+            sink: out,
+            sent: 0,
+            dropped: 0,
+            _f: core::marker::PhantomData,
+        };
+        match self.state {
+            State::Disarmed => {
+                if self.pending == Pending::Stop {
+                    self.stop_burst(now, &mut em);
+                }
+            }
+            State::Arming => match self.arm_sent_at {
+                None => {
+                    for n in self.nodes {
+                        em.send(n, &Message::ClearErrors { identify: false });
+                        em.send(
+                            n,
+                            &Message::SetControllerMode {
+                                control_mode: ControlMode::VELOCITY,
+                                input_mode: self.cfg.input_mode,
+                            },
+                        );
+                        em.send(n, &ZERO_VEL);
+                        em.send(n, &Message::SetAxisState(AxisState::CLOSED_LOOP_CONTROL));
+                    }
+                    self.arm_sent_at = Some(now);
+                }
+                Some(sent) if now.saturating_sub(sent) > self.cfg.arming_timeout_us => {
+                    self.latch(State::Fault(Fault::ArmingTimeout {
+                        not_ready: self.ready_mask(),
+                    }));
+                    self.stop_burst(now, &mut em);
+                }
+                Some(_) => {
+                    for n in self.nodes {
+                        em.send(n, &ZERO_VEL);
+                    }
+                }
+            },
+            State::Running => {
+                let loss = self.cfg.heartbeat_loss_us();
+                let mut lost = None;
+                for (i, h) in self.health.iter().enumerate() {
+                    let silent = now.saturating_sub(h.last_heartbeat_us.unwrap_or(0));
+                    if silent > loss {
+                        lost = Some((self.nodes[i].get(), silent));
+                        break;
+                    }
+                }
+                if let Some((node, silent_us)) = lost {
+                    self.latch(State::Fault(Fault::HeartbeatLost { node, silent_us }));
+                    self.stop_burst(now, &mut em);
+                } else {
+                    let fresh = self
+                        .setpoint_at
+                        .is_some_and(|t| now.saturating_sub(t) <= self.cfg.deadman_timeout_us);
+                    if !fresh && !self.deadman_active {
+                        self.deadman_active = true;
+                        self.ev.deadman_trips = self.ev.deadman_trips.saturating_add(1);
+                    }
+                    for (i, n) in self.nodes.into_iter().enumerate() {
+                        let vel = if fresh { self.setpoint[i] } else { 0.0 };
+                        em.send(
+                            n,
+                            &Message::SetInputVel {
+                                vel,
+                                torque_ff: 0.0,
+                            },
+                        );
+                    }
+                }
+            }
+            State::Fault(_) | State::EStop(_) => {
+                let due = match self.last_burst_at {
+                    None => true,
+                    Some(t) => {
+                        now.saturating_sub(t) >= self.cfg.heartbeat_period_us
+                            && self.health.iter().any(|h| {
+                                h.last_heartbeat
+                                    .is_none_or(|hb| hb.state() != AxisState::IDLE)
+                            })
+                    }
+                };
+                if self.pending == Pending::Stop || due {
+                    self.stop_burst(now, &mut em);
+                }
+            }
+        }
+        self.ev.tx_frames = self.ev.tx_frames.saturating_add(em.sent);
+        self.ev.tx_dropped = self.ev.tx_dropped.saturating_add(em.dropped as u32);
+        if em.dropped > 0 {
+            Err(TickError::SinkFull {
+                dropped: em.dropped,
+            })
+        } else {
+            Ok(em.sent as usize)
+        }
+    }
+}
