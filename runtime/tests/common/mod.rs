@@ -1,6 +1,8 @@
 //! Shared test helpers: tiny models written with the real writer, and a deterministic RNG.
 #![allow(dead_code)]
 
+pub mod reference;
+
 use omnidrive_runtime::format::*;
 
 /// xorshift32: deterministic pseudo-random weights without a dependency.
@@ -124,4 +126,199 @@ pub fn tiny_blob() -> Vec<u8> {
     h.arena_len = b.arena;
     h.macs = 0;
     write::encode_blob(&h, &b.weights).unwrap()
+}
+
+/// A sequential network builder over the real format types (plans a bump arena).
+pub struct Net {
+    pub b: Builder,
+    pub ops: Vec<Op>,
+    pub cur: TensorRef,
+    pub rng: Rng,
+    pub spec: InputSpec,
+    pub input: TensorRef,
+    pub macs: u64,
+}
+
+impl Net {
+    pub fn new(spec: InputSpec, seed: u32) -> Self {
+        let mut b = Builder::new();
+        let input = b.t(spec.tensor_shape());
+        Net {
+            b,
+            ops: Vec::new(),
+            cur: input,
+            rng: Rng(seed | 1),
+            spec,
+            input,
+            macs: 0,
+        }
+    }
+    fn push(&mut self, kind: OpKind, out: Shape) -> TensorRef {
+        let output = self.b.t(out);
+        self.ops.push(Op {
+            kind,
+            input: self.cur,
+            output,
+        });
+        self.cur = output;
+        output
+    }
+    #[allow(clippy::too_many_arguments)]
+    pub fn conv(
+        &mut self,
+        cout: u32,
+        k: [u32; 2],
+        s: [u32; 2],
+        pad: [u32; 4],
+        bias: bool,
+        relu: bool,
+        fused: Option<Pool2d>,
+    ) -> &mut Self {
+        let cin = self.cur.shape.c;
+        let n = (k[0] * k[1] * cin * cout) as usize;
+        let scale = 1.0 / ((k[0] * k[1] * cin) as f32).sqrt();
+        let wv = self.rng.vec(n, scale * 1.5);
+        let weights = self.b.w(&wv);
+        let bias = if bias {
+            let bv = self.rng.vec(cout as usize, 0.2);
+            Some(self.b.w(&bv))
+        } else {
+            None
+        };
+        let mut c = Conv2d {
+            kernel: k,
+            stride: s,
+            pad,
+            weights,
+            bias,
+            relu,
+            pool: None,
+        };
+        let co = conv_out_shape(self.cur.shape, &c, cout).expect("conv geometry");
+        self.macs += co.numel() * (k[0] * k[1] * cin) as u64;
+        let out = match fused {
+            None => co,
+            Some(p) => {
+                let scratch = self.b.scratch(p.kernel[0] * co.w * cout);
+                c.pool = Some(FusedMaxPool { pool: p, scratch });
+                pool_out_shape(co, &p).expect("pool geometry")
+            }
+        };
+        self.push(OpKind::Conv2d(c), out);
+        self
+    }
+    pub fn maxpool(&mut self, p: Pool2d) -> &mut Self {
+        let o = pool_out_shape(self.cur.shape, &p).unwrap();
+        self.push(OpKind::MaxPool(p), o);
+        self
+    }
+    pub fn avgpool(&mut self, p: Pool2d) -> &mut Self {
+        let o = pool_out_shape(self.cur.shape, &p).unwrap();
+        self.push(OpKind::AvgPool(p), o);
+        self
+    }
+    pub fn gap(&mut self) -> &mut Self {
+        let c = self.cur.shape.c;
+        self.push(OpKind::GlobalAvgPool, Shape::vector(c));
+        self
+    }
+    pub fn flatten(&mut self, order: FlattenOrder) -> &mut Self {
+        let n = self.cur.shape.numel() as u32;
+        self.push(OpKind::Flatten { order }, Shape::vector(n));
+        self
+    }
+    pub fn dense(&mut self, out: u32, relu: bool) -> &mut Self {
+        let n = self.cur.shape.numel() as usize;
+        let wv = self.rng.vec(n * out as usize, 1.5 / (n as f32).sqrt());
+        let weights = self.b.w(&wv);
+        let bv = self.rng.vec(out as usize, 0.2);
+        let bias = Some(self.b.w(&bv));
+        self.macs += (n * out as usize) as u64;
+        self.push(
+            OpKind::Dense(Dense {
+                weights,
+                bias,
+                relu,
+            }),
+            Shape::vector(out),
+        );
+        self
+    }
+    /// Element-wise op into a new tensor (`in_place = false`) or over the current one.
+    pub fn unary(&mut self, kind: OpKind, in_place: bool) -> &mut Self {
+        if in_place {
+            self.ops.push(Op {
+                kind,
+                input: self.cur,
+                output: self.cur,
+            });
+        } else {
+            let s = self.cur.shape;
+            self.push(kind, s);
+        }
+        self
+    }
+    /// `cur = cur + other`, written to a new tensor or in place into `cur`.
+    pub fn add(&mut self, other: TensorRef, in_place: bool) -> &mut Self {
+        let kind = OpKind::Add { rhs: other };
+        if in_place {
+            self.ops.push(Op {
+                kind,
+                input: self.cur,
+                output: self.cur,
+            });
+        } else {
+            let s = self.cur.shape;
+            self.push(kind, s);
+        }
+        self
+    }
+    pub fn header(&self, names: &[&'static str]) -> Header<'static> {
+        let mut h = Header::new("test-net", self.spec, self.input, self.cur);
+        for op in &self.ops {
+            h.ops.push(*op).unwrap();
+        }
+        for n in names {
+            h.actions.push(n).unwrap();
+        }
+        h.arena_len = self.b.arena;
+        h.macs = self.macs;
+        h
+    }
+    pub fn blob(&self, names: &[&'static str]) -> Vec<u8> {
+        write::encode_blob(&self.header(names), &self.b.weights).unwrap()
+    }
+}
+
+pub fn pool2d(k: u32, s: u32, p: u32) -> Pool2d {
+    Pool2d {
+        kernel: [k, k],
+        stride: [s, s],
+        pad: [p, p, p, p],
+        count_include_pad: false,
+    }
+}
+
+/// The DisCoRL student's layer structure (`CustomCNN`) at `side × side`, with `c` channels
+/// (64 in the published student) and random weights, conv + fused max pool where `fuse`.
+pub fn discorl_net(side: u32, c: u32, fuse: bool, seed: u32) -> Net {
+    let mut spec = InputSpec::rgb(side, side, Normalisation::IMAGENET);
+    spec.transpose_hw = true;
+    let mut n = Net::new(spec, seed);
+    let pools = [pool2d(3, 2, 1), pool2d(3, 2, 0), pool2d(3, 2, 0)];
+    let convs: [([u32; 2], [u32; 2], [u32; 4]); 3] = [
+        ([7, 7], [2, 2], [3; 4]),
+        ([3, 3], [1, 1], [1; 4]),
+        ([3, 3], [2, 2], [1; 4]),
+    ];
+    for (i, (k, s, p)) in convs.into_iter().enumerate() {
+        if fuse {
+            n.conv(c, k, s, p, true, true, Some(pools[i]));
+        } else {
+            n.conv(c, k, s, p, true, true, None);
+            n.maxpool(pools[i]);
+        }
+    }
+    n.flatten(FlattenOrder::Chw).dense(4, false);
+    n
 }

@@ -1,0 +1,232 @@
+//! Camera frame → model input: crop, area-average resize, channel order, normalisation and
+//! layout (including robotics-rl-srl's H/W transpose), exactly as the blob's [`InputSpec`]
+//! says. No allocation: the result is written straight into the arena's input tensor.
+//!
+//! The resize is an exact box filter: each output pixel is the area-weighted mean of the
+//! source pixels it covers, computed with integer weights (in units of 1/(out·in) pixel), so
+//! it is deterministic and identity when the sizes match. For downscaling it equals OpenCV's
+//! `INTER_AREA`.
+
+use core::fmt;
+
+use crate::format::{ChannelOrder, Crop, InputSpec, Normalisation};
+
+/// Largest frame side accepted, pixels.
+pub const MAX_FRAME_SIDE: usize = 16384;
+
+/// An RGB8 image borrowed from a camera buffer: row `y` starts at byte `y · stride`, pixel
+/// `x` of it at `3·x` (R, G, B).
+#[derive(Debug, Clone, Copy)]
+pub struct Frame<'a> {
+    /// Pixel bytes.
+    pub data: &'a [u8],
+    /// Pixels per row.
+    pub width: usize,
+    /// Rows.
+    pub height: usize,
+    /// Bytes from one row to the next (≥ 3·width; V4L2 `bytesperline`).
+    pub stride: usize,
+}
+
+impl<'a> Frame<'a> {
+    /// A tightly packed RGB8 frame (`stride = 3·width`).
+    pub fn rgb8(data: &'a [u8], width: usize, height: usize) -> Self {
+        Frame {
+            data,
+            width,
+            height,
+            stride: 3 * width,
+        }
+    }
+}
+
+/// Why a frame cannot be preprocessed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FrameError {
+    /// Width or height is zero or above [`MAX_FRAME_SIDE`].
+    BadSize {
+        /// Frame width.
+        width: usize,
+        /// Frame height.
+        height: usize,
+    },
+    /// The stride is smaller than three bytes per pixel.
+    StrideTooSmall {
+        /// Given stride.
+        stride: usize,
+        /// Minimum (3·width).
+        min: usize,
+    },
+    /// The buffer holds fewer bytes than `stride·(height−1) + 3·width`.
+    BufferTooSmall {
+        /// Bytes needed.
+        needed: usize,
+        /// Bytes given.
+        got: usize,
+    },
+    /// The output slice is not the model's input size.
+    OutputSize {
+        /// Elements needed.
+        needed: usize,
+        /// Elements given.
+        got: usize,
+    },
+}
+
+impl fmt::Display for FrameError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            FrameError::BadSize { width, height } => write!(
+                f,
+                "frame is {width}x{height}: each side must be 1..={MAX_FRAME_SIDE} pixels"
+            ),
+            FrameError::StrideTooSmall { stride, min } => write!(
+                f,
+                "frame stride {stride} bytes is below 3 bytes x width = {min}: pass the camera's bytes-per-line"
+            ),
+            FrameError::BufferTooSmall { needed, got } => write!(
+                f,
+                "frame buffer has {got} bytes, an RGB8 frame of this size and stride needs {needed}: is the pixel format RGB24?"
+            ),
+            FrameError::OutputSize { needed, got } => write!(
+                f,
+                "input tensor slice has {got} elements, the model needs {needed}"
+            ),
+        }
+    }
+}
+
+#[cfg(feature = "std")]
+impl std::error::Error for FrameError {}
+
+/// Checks a frame's size, stride and buffer length.
+pub fn check_frame(frame: &Frame<'_>) -> Result<(), FrameError> {
+    let (w, h) = (frame.width, frame.height);
+    if w == 0 || h == 0 || w > MAX_FRAME_SIDE || h > MAX_FRAME_SIDE {
+        return Err(FrameError::BadSize {
+            width: w,
+            height: h,
+        });
+    }
+    if frame.stride < 3 * w {
+        return Err(FrameError::StrideTooSmall {
+            stride: frame.stride,
+            min: 3 * w,
+        });
+    }
+    let needed = frame
+        .stride
+        .checked_mul(h - 1)
+        .and_then(|n| n.checked_add(3 * w));
+    match needed {
+        Some(n) if n <= frame.data.len() => Ok(()),
+        _ => Err(FrameError::BufferTooSmall {
+            needed: needed.unwrap_or(usize::MAX),
+            got: frame.data.len(),
+        }),
+    }
+}
+
+/// Per output index along one axis: the source span `[lo, hi)` and the weights of its first
+/// and last pixel (in units of 1/out source pixel; interior pixels weigh `out`).
+#[derive(Clone, Copy)]
+struct Span {
+    lo: usize,
+    hi: usize,
+    first: u64,
+    last: u64,
+}
+
+/// Output pixel `o` of `n_out` covers source `[o·n_in, (o+1)·n_in)` in units of 1/n_out.
+fn span(o: usize, n_in: usize, n_out: usize) -> Span {
+    let a = (o * n_in) as u64;
+    let b = ((o + 1) * n_in) as u64;
+    let unit = n_out as u64;
+    let lo = (a / unit) as usize;
+    let hi = b.div_ceil(unit) as usize;
+    let first = ((lo as u64 + 1) * unit).min(b) - a;
+    let last = b - ((hi as u64 - 1) * unit).max(a);
+    Span {
+        lo,
+        hi,
+        first,
+        last,
+    }
+}
+
+fn weight(s: &Span, i: usize, unit: u64) -> u64 {
+    if s.hi - s.lo == 1 {
+        s.first.min(s.last)
+    } else if i == s.lo {
+        s.first
+    } else if i + 1 == s.hi {
+        s.last
+    } else {
+        unit
+    }
+}
+
+/// Writes the model input for `frame` into `out` (`spec.tensor_shape()` elements).
+pub fn preprocess(spec: &InputSpec, frame: &Frame<'_>, out: &mut [f32]) -> Result<(), FrameError> {
+    check_frame(frame)?;
+    let (oh, ow) = (spec.height as usize, spec.width as usize);
+    let needed = oh * ow * 3;
+    if out.len() != needed {
+        return Err(FrameError::OutputSize {
+            needed,
+            got: out.len(),
+        });
+    }
+    let (mut x0, mut y0, mut cw, mut ch) = (0, 0, frame.width, frame.height);
+    if spec.crop == Crop::CentreSquare {
+        let side = cw.min(ch);
+        x0 = (cw - side) / 2;
+        y0 = (ch - side) / 2;
+        cw = side;
+        ch = side;
+    }
+    let total = (ch as u64) * (cw as u64); // Σ weights = ch·cw in units of 1/(oh·ow)
+    let inv_total = 1.0 / total as f64;
+    for oy in 0..oh {
+        let sy = span(oy, ch, oh);
+        for ox in 0..ow {
+            let sx = span(ox, cw, ow);
+            let mut acc = [0u64; 3];
+            for y in sy.lo..sy.hi {
+                let wy = weight(&sy, y, oh as u64);
+                let row = &frame.data[(y0 + y) * frame.stride..];
+                for x in sx.lo..sx.hi {
+                    let wxy = wy * weight(&sx, x, ow as u64);
+                    let p = &row[3 * (x0 + x)..3 * (x0 + x) + 3];
+                    for k in 0..3 {
+                        acc[k] += wxy * p[k] as u64;
+                    }
+                }
+            }
+            let dst = if spec.transpose_hw {
+                ox * oh + oy
+            } else {
+                oy * ow + ox
+            };
+            for k in 0..3 {
+                let src_k = match spec.channel_order {
+                    ChannelOrder::Rgb => k,
+                    ChannelOrder::Bgr => 2 - k,
+                };
+                let p = (acc[src_k] as f64 * inv_total) as f32;
+                out[dst * 3 + k] = normalise(&spec.normalisation, k, p);
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Maps an area-averaged pixel value `p` (0..255) of model channel `k`, computed in the same
+/// order of operations as PyTorch's `(x / 255 - mean) / std`.
+fn normalise(n: &Normalisation, k: usize, p: f32) -> f32 {
+    match n {
+        Normalisation::Raw255 => p,
+        Normalisation::Unit => p / 255.0,
+        Normalisation::MeanStd { mean, std } => (p / 255.0 - mean[k]) / std[k],
+    }
+}

@@ -1,0 +1,249 @@
+//! Frame preprocessing: exact box resize, crop, transpose, channel order, normalisation and
+//! frame errors.
+
+use omnidrive_runtime::format::*;
+use omnidrive_runtime::preprocess::{Frame, FrameError, MAX_FRAME_SIDE, preprocess};
+
+fn frame_bytes(w: usize, h: usize, f: impl Fn(usize, usize, usize) -> u8) -> Vec<u8> {
+    let mut v = vec![0u8; w * h * 3];
+    for y in 0..h {
+        for x in 0..w {
+            for k in 0..3 {
+                v[(y * w + x) * 3 + k] = f(x, y, k);
+            }
+        }
+    }
+    v
+}
+
+#[test]
+fn identity_size_is_exact_and_transpose_swaps_axes() {
+    let (w, h) = (7, 5);
+    let px = |x: usize, y: usize, k: usize| (x * 31 + y * 7 + k * 80) as u8;
+    let data = frame_bytes(w, h, px);
+    let frame = Frame::rgb8(&data, w, h);
+    let mut spec = InputSpec::rgb(h as u32, w as u32, Normalisation::Raw255);
+    let mut out = vec![0.0; w * h * 3];
+    preprocess(&spec, &frame, &mut out).unwrap();
+    for y in 0..h {
+        for x in 0..w {
+            for k in 0..3 {
+                assert_eq!(out[(y * w + x) * 3 + k], px(x, y, k) as f32);
+            }
+        }
+    }
+    spec.transpose_hw = true; // tensor rows = image columns
+    preprocess(&spec, &frame, &mut out).unwrap();
+    for y in 0..h {
+        for x in 0..w {
+            for k in 0..3 {
+                assert_eq!(out[(x * h + y) * 3 + k], px(x, y, k) as f32);
+            }
+        }
+    }
+}
+
+#[test]
+fn downscale_is_the_area_mean() {
+    // 6x4 → 3x2: each output pixel is the mean of a 2x2 block.
+    let px = |x: usize, y: usize, k: usize| ((x * 40 + y * 9 + k) % 256) as u8;
+    let data = frame_bytes(6, 4, px);
+    let spec = InputSpec::rgb(2, 3, Normalisation::Raw255);
+    let mut out = vec![0.0; 2 * 3 * 3];
+    preprocess(&spec, &Frame::rgb8(&data, 6, 4), &mut out).unwrap();
+    for oy in 0..2 {
+        for ox in 0..3 {
+            for k in 0..3 {
+                let s: u32 = (0..2)
+                    .flat_map(|dy| (0..2).map(move |dx| (dx, dy)))
+                    .map(|(dx, dy)| px(2 * ox + dx, 2 * oy + dy, k) as u32)
+                    .sum();
+                assert_eq!(out[(oy * 3 + ox) * 3 + k], s as f32 / 4.0);
+            }
+        }
+    }
+    // Non-integer ratio 5 → 2: pixel 0 covers source [0, 2.5): weights 1, 1, 0.5 (÷ 2.5).
+    let data = frame_bytes(5, 1, |x, _, _| [10, 20, 30, 40, 50][x]);
+    let spec = InputSpec::rgb(1, 2, Normalisation::Raw255);
+    let mut out = vec![0.0; 6];
+    preprocess(&spec, &Frame::rgb8(&data, 5, 1), &mut out).unwrap();
+    assert!(
+        (out[0] - (10.0 + 20.0 + 15.0) / 2.5).abs() < 1e-5,
+        "{}",
+        out[0]
+    );
+    assert!(
+        (out[3] - (15.0 + 40.0 + 50.0) / 2.5).abs() < 1e-5,
+        "{}",
+        out[3]
+    );
+}
+
+#[test]
+fn centre_crop_bgr_and_imagenet() {
+    // 8x4 frame, centre square = columns 2..6; mark those columns.
+    let px = |x: usize, _y: usize, k: usize| {
+        if (2..6).contains(&x) {
+            [200, 100, 50][k]
+        } else {
+            0
+        }
+    };
+    let data = frame_bytes(8, 4, px);
+    let mut spec = InputSpec::rgb(2, 2, Normalisation::Unit);
+    spec.crop = Crop::CentreSquare;
+    spec.channel_order = ChannelOrder::Bgr;
+    let mut out = vec![0.0; 12];
+    preprocess(&spec, &Frame::rgb8(&data, 8, 4), &mut out).unwrap();
+    for p in out.chunks(3) {
+        assert_eq!(p, &[50.0 / 255.0, 100.0 / 255.0, 200.0 / 255.0]);
+    }
+    spec.channel_order = ChannelOrder::Rgb;
+    spec.normalisation = Normalisation::IMAGENET;
+    preprocess(&spec, &Frame::rgb8(&data, 8, 4), &mut out).unwrap();
+    let want = [
+        (200.0 / 255.0 - 0.485) / 0.229,
+        (100.0 / 255.0 - 0.456) / 0.224,
+        (50.0 / 255.0 - 0.406) / 0.225,
+    ];
+    for p in out.chunks(3) {
+        for k in 0..3 {
+            assert!((p[k] - want[k]).abs() < 1e-6);
+        }
+    }
+}
+
+#[test]
+fn strided_frames_skip_padding_bytes() {
+    let (w, h, stride) = (3, 2, 16);
+    let mut data = vec![255u8; stride * (h - 1) + 3 * w];
+    for y in 0..h {
+        for x in 0..3 * w {
+            data[y * stride + x] = (y * 10 + x) as u8;
+        }
+    }
+    let spec = InputSpec::rgb(2, 3, Normalisation::Raw255);
+    let mut out = vec![0.0; 18];
+    preprocess(
+        &spec,
+        &Frame {
+            data: &data,
+            width: w,
+            height: h,
+            stride,
+        },
+        &mut out,
+    )
+    .unwrap();
+    for y in 0..h {
+        for x in 0..3 * w {
+            assert_eq!(out[y * 9 + x], (y * 10 + x) as f32);
+        }
+    }
+}
+
+#[test]
+fn wrong_frames_are_typed_errors() {
+    let spec = InputSpec::rgb(2, 2, Normalisation::Unit);
+    let mut out = vec![0.0; 12];
+    let data = vec![0u8; 100];
+    let e = |f: Frame<'_>, out: &mut [f32]| preprocess(&spec, &f, out).unwrap_err();
+    assert_eq!(
+        e(Frame::rgb8(&data, 0, 4), &mut out),
+        FrameError::BadSize {
+            width: 0,
+            height: 4
+        }
+    );
+    assert_eq!(
+        e(Frame::rgb8(&data, MAX_FRAME_SIDE + 1, 1), &mut out),
+        FrameError::BadSize {
+            width: MAX_FRAME_SIDE + 1,
+            height: 1
+        }
+    );
+    assert_eq!(
+        e(
+            Frame {
+                data: &data,
+                width: 4,
+                height: 2,
+                stride: 11
+            },
+            &mut out
+        ),
+        FrameError::StrideTooSmall {
+            stride: 11,
+            min: 12
+        }
+    );
+    assert_eq!(
+        e(Frame::rgb8(&data, 6, 6), &mut out),
+        FrameError::BufferTooSmall {
+            needed: 108,
+            got: 100
+        }
+    );
+    assert_eq!(
+        e(
+            Frame {
+                data: &data,
+                width: 1,
+                height: 3,
+                stride: usize::MAX / 2
+            },
+            &mut out
+        ),
+        FrameError::BufferTooSmall {
+            needed: usize::MAX,
+            got: 100
+        }
+    );
+    let mut short = vec![0.0; 11];
+    assert_eq!(
+        e(Frame::rgb8(&data, 2, 2), &mut short),
+        FrameError::OutputSize {
+            needed: 12,
+            got: 11
+        }
+    );
+    assert!(
+        FrameError::BufferTooSmall { needed: 1, got: 0 }
+            .to_string()
+            .contains("RGB24")
+    );
+}
+
+#[test]
+fn model_infer_preprocesses_then_runs() {
+    let blob = {
+        let net = common_net();
+        net.blob(&["a", "b"])
+    };
+    let model = omnidrive_runtime::Model::load(&blob).unwrap();
+    let mut arena = vec![0.0; model.required_arena_len()];
+    let data = frame_bytes(20, 10, |x, y, k| (x * 11 + y * 3 + k * 50) as u8);
+    let frame = Frame::rgb8(&data, 20, 10);
+    let a = model.infer(&frame, &mut arena).unwrap();
+    model.preprocess(&frame, &mut arena).unwrap();
+    let b = model.run(&mut arena).unwrap();
+    assert_eq!(a, b);
+    let bad = Frame::rgb8(&data[..10], 20, 10);
+    assert!(matches!(
+        model.infer(&bad, &mut arena),
+        Err(omnidrive_runtime::RunError::Frame(
+            FrameError::BufferTooSmall { .. }
+        ))
+    ));
+}
+
+mod common;
+fn common_net() -> common::Net {
+    let mut spec = InputSpec::rgb(5, 5, Normalisation::IMAGENET);
+    spec.crop = Crop::CentreSquare;
+    let mut n = common::Net::new(spec, 5);
+    n.conv(4, [3, 3], [1, 1], [1; 4], true, true, None)
+        .flatten(FlattenOrder::Chw)
+        .dense(2, false);
+    n
+}
