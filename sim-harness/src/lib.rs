@@ -3,3 +3,23 @@
 //! The OmniRobot world of robotics-rl-srl re-built for hardware-in-the-loop tests:
 //! tasks and rewards, a camera renderer, virtual ODrive motor controllers on a CAN
 //! bus, oracle teachers and the dataset writer.
+#![warn(missing_docs)]
+
+pub mod arena;
+pub mod env;
+pub mod episode;
+pub mod error;
+pub mod eval;
+pub mod render;
+pub mod rng;
+pub mod runner;
+pub mod task;
+pub mod teacher;
+pub mod world;
+
+pub use arena::{Action, Point2};
+pub use env::{Env, EnvConfig, StepResult};
+pub use error::{SimError, SimResult};
+pub use task::{EscapeVariant, Task};
+pub use world::{NoiseConfig, Pose, World};
+pub use render::{Frame, Look, MarkerKind, RenderConfig, Renderer, Scene};

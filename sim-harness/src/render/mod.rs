@@ -1,0 +1,10 @@
+//! The ceiling-camera renderer and its parts.
+pub mod camera;
+pub mod lab;
+pub mod look;
+pub mod raster;
+pub mod renderer;
+
+pub use camera::Camera;
+pub use look::{Look, MarkerKind};
+pub use renderer::{Frame, RenderConfig, Renderer, Scene};
