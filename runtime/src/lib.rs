@@ -19,6 +19,7 @@
 #[cfg(feature = "std")]
 extern crate std;
 
+pub mod control;
 mod engine;
 pub mod format;
 mod kernels;
