@@ -16,7 +16,9 @@
 //! ```
 //!
 //! * **Disarmed**: nothing is sent (no setpoint is ever sent before `arm()`),
-//!   except one stop burst right after a `disarm()`.
+//!   except one stop burst right after a `disarm()`. Stop bursts (Estop, zero
+//!   velocity, IDLE) after an e-stop or fault are the only frames that may go out
+//!   without arming: an e-stop while disarmed still tells every node to stop.
 //! * **Arming**: the first tick sends, to every node, `Clear_Errors`,
 //!   `Set_Controller_Mode(VELOCITY, input_mode)`, `Set_Input_Vel(0, 0)` and
 //!   `Set_Axis_State(CLOSED_LOOP_CONTROL)`; later ticks send `Set_Input_Vel(0, 0)`
