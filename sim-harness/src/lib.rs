@@ -6,11 +6,13 @@
 #![warn(missing_docs)]
 
 pub mod arena;
+pub mod dataset;
 pub mod env;
 pub mod episode;
 pub mod error;
 pub mod eval;
 pub mod render;
+pub mod npy_text;
 pub mod rng;
 pub mod runner;
 pub mod task;

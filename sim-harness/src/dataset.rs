@@ -1,0 +1,397 @@
+//! Datasets in robotics-rl-srl's layout (`state_representation/episode_saver.py`):
+//!
+//! ```text
+//! NAME/record_000/frame000000.jpg …   one folder per episode, one jpg per observation
+//! NAME/preprocessed_data.npz          actions int64 (N,), actions_proba float32 (N,4),
+//!                                     rewards int64 (N,) for TR/TE, float64 for TC,
+//!                                     episode_starts bool (N,)
+//! NAME/ground_truth.npz               target_positions float64 (E,2),
+//!                                     ground_truth_states float64 (N,2),
+//!                                     images_path <U (N,) "NAME/record_000/frame000000"
+//! NAME/dataset_config.json            relative_pos, max_dist + what made the dataset
+//! NAME/env_globals.json               the environment constants
+//! ```
+//!
+//! As in the saver, an episode of T steps stores T observations (the reset frame and the
+//! frames after steps 1..T−1; the frame after the last step is not kept) and T actions.
+//! Sampling modes: on-policy (the teacher acts), grid walker (the walker acts, the
+//! teacher's action and probabilities are recorded, robot starts at (−0.65, 0.65)),
+//! random (uniform random actions, recorded with uniform probabilities).
+use std::fs;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+
+use ndarray::{Array1, Array2};
+use ndarray_npy::{NpzReader, NpzWriter};
+use serde_json::json;
+
+use crate::arena::{Action, Point2};
+use crate::env::{Env, EnvConfig};
+use crate::episode::scene_of;
+use crate::error::{SimError, SimResult};
+use crate::npy_text::UnicodeArray;
+use crate::render::{Frame, Look, RenderConfig, Renderer};
+use crate::rng::SimRng;
+use crate::task::Task;
+use crate::teacher::{select, GridWalker, Oracle, RandomPolicy, Selection, Teacher, WALKER_START};
+
+/// How actions are chosen while recording.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SamplingMode {
+    /// The teacher drives (actions sampled from its distribution).
+    OnPolicy,
+    /// robotics-rl-srl's grid walker drives; the teacher's choice is recorded.
+    GridWalker,
+    /// Uniform random actions.
+    Random,
+}
+
+impl std::str::FromStr for SamplingMode {
+    type Err = SimError;
+    fn from_str(s: &str) -> SimResult<Self> {
+        match s {
+            "on-policy" | "onpolicy" | "oracle" => Ok(SamplingMode::OnPolicy),
+            "walker" | "grid-walker" => Ok(SamplingMode::GridWalker),
+            "random" => Ok(SamplingMode::Random),
+            other => Err(SimError::UnknownPolicy(other.to_string())),
+        }
+    }
+}
+
+impl SamplingMode {
+    fn name(self) -> &'static str {
+        match self {
+            SamplingMode::OnPolicy => "on-policy",
+            SamplingMode::GridWalker => "walker",
+            SamplingMode::Random => "random",
+        }
+    }
+}
+
+/// What to record.
+#[derive(Debug, Clone)]
+pub struct DatasetConfig {
+    /// Output folder (created; must not exist yet or be empty).
+    pub dir: PathBuf,
+    /// The task.
+    pub task: Task,
+    /// Episodes to record (1..=100000).
+    pub episodes: u32,
+    /// Base seed; episode i uses `seed + i`.
+    pub seed: u64,
+    /// Sampling mode.
+    pub mode: SamplingMode,
+    /// Frame size.
+    pub render: RenderConfig,
+    /// Action selection of the teacher in on-policy mode.
+    pub selection: Selection,
+    /// Short episodes (DisCoRL `--short-episodes`).
+    pub short_episodes: bool,
+    /// JPEG quality 1..=100 (cv2.imwrite's default is 95).
+    pub jpeg_quality: u8,
+}
+
+impl DatasetConfig {
+    /// Defaults: 224×224 frames, on-policy with sampling, quality 95.
+    pub fn new(dir: impl Into<PathBuf>, task: Task, episodes: u32, seed: u64) -> Self {
+        DatasetConfig {
+            dir: dir.into(),
+            task,
+            episodes,
+            seed,
+            mode: SamplingMode::OnPolicy,
+            render: RenderConfig::new(224, 224),
+            selection: Selection::Sample,
+            short_episodes: false,
+            jpeg_quality: 95,
+        }
+    }
+    fn validate(&self) -> SimResult<()> {
+        if !(1..=100_000).contains(&self.episodes) {
+            return Err(SimError::range("episodes", self.episodes, "1..=100000"));
+        }
+        if !(1..=100).contains(&self.jpeg_quality) {
+            return Err(SimError::range("jpeg_quality", self.jpeg_quality, "1..=100"));
+        }
+        self.render.validate()
+    }
+}
+
+/// What was written.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DatasetSummary {
+    /// Dataset folder.
+    pub dir: PathBuf,
+    /// Rows (= frames = actions).
+    pub rows: usize,
+    /// Episodes.
+    pub episodes: usize,
+    /// Mean episode reward.
+    pub mean_reward: f64,
+}
+
+#[derive(Default)]
+struct Columns {
+    actions: Vec<i64>,
+    proba: Vec<[f32; 4]>,
+    rewards: Vec<f64>,
+    starts: Vec<bool>,
+    targets: Vec<Point2>,
+    states: Vec<Point2>,
+    paths: Vec<String>,
+}
+
+fn dataset_name(dir: &Path) -> String {
+    dir.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "dataset".into())
+}
+
+fn prepare_dir(dir: &Path) -> SimResult<()> {
+    if dir.exists() {
+        let mut it = fs::read_dir(dir).map_err(|e| SimError::io(dir, e))?;
+        if it.next().is_some() {
+            return Err(SimError::Dataset { path: dir.into(), reason: "folder exists and is not empty; choose a new name or remove it".into() });
+        }
+    }
+    fs::create_dir_all(dir).map_err(|e| SimError::io(dir, e))
+}
+
+fn save_jpeg(frame: &Frame, path: &Path, quality: u8) -> SimResult<()> {
+    let f = fs::File::create(path).map_err(|e| SimError::io(path, e))?;
+    let mut enc = image::codecs::jpeg::JpegEncoder::new_with_quality(BufWriter::new(f), quality);
+    enc.encode(&frame.data, frame.width, frame.height, image::ExtendedColorType::Rgb8)
+        .map_err(|e| SimError::Dataset { path: path.into(), reason: e.to_string() })
+}
+
+/// Records a dataset. `progress(done_steps, total_steps)` is called after every step.
+pub fn write_dataset(cfg: &DatasetConfig, look: &Look, progress: &mut dyn FnMut(u64, u64)) -> SimResult<DatasetSummary> {
+    cfg.validate()?;
+    prepare_dir(&cfg.dir)?;
+    let name = dataset_name(&cfg.dir);
+    let mut renderer = Renderer::new(look, cfg.render)?;
+    let mut frame = renderer.new_frame();
+    let env_cfg = EnvConfig { short_episodes: cfg.short_episodes, ..EnvConfig::new(cfg.task) };
+    let mut oracle = Oracle::new(cfg.task);
+    let mut random = RandomPolicy;
+    let walker = GridWalker::default();
+    let mut cols = Columns::default();
+    let total = cfg.episodes as u64 * env_cfg.max_steps as u64;
+    let mut done_steps = 0u64;
+    let mut reward_sum = 0.0;
+    for ep in 0..cfg.episodes {
+        let seed = cfg.seed.wrapping_add(ep as u64);
+        let mut env = Env::new(env_cfg, seed)?;
+        if cfg.mode == SamplingMode::GridWalker {
+            let object = env.world().object;
+            env = Env::with_positions(env_cfg, seed, WALKER_START, object)?;
+        }
+        let mut rng = SimRng::from_seed(seed).fork(0xDA7A);
+        let mut render_rng = SimRng::from_seed(seed).fork(0xF4A3);
+        let object_scale = 1.0 + render_rng.normal() * 0.05;
+        let record = format!("record_{ep:03}");
+        let rec_dir = cfg.dir.join(&record);
+        fs::create_dir_all(&rec_dir).map_err(|e| SimError::io(&rec_dir, e))?;
+        let write_obs = |env: &Env, step: u32, cols: &mut Columns, frame: &mut Frame, renderer: &mut Renderer, render_rng: &mut SimRng| -> SimResult<()> {
+            renderer.render(&scene_of(env, object_scale), render_rng, frame);
+            save_jpeg(frame, &rec_dir.join(format!("frame{step:06}.jpg")), cfg.jpeg_quality)?;
+            cols.paths.push(format!("{name}/{record}/frame{step:06}"));
+            cols.states.push(env.world().reported.pos);
+            Ok(())
+        };
+        cols.starts.push(true);
+        cols.targets.push(env.world().object);
+        write_obs(&env, 0, &mut cols, &mut frame, &mut renderer, &mut render_rng)?;
+        let mut step = 0u32;
+        loop {
+            let (probs, act) = match cfg.mode {
+                SamplingMode::OnPolicy => {
+                    let p = oracle.probabilities(&env);
+                    (p, select(&p, cfg.selection, &mut rng))
+                }
+                SamplingMode::GridWalker => {
+                    let p = oracle.probabilities(&env);
+                    (p, walker.action_at(env.steps()))
+                }
+                SamplingMode::Random => {
+                    let p = random.probabilities(&env);
+                    (p, select(&p, Selection::Sample, &mut rng))
+                }
+            };
+            let recorded: Action = if cfg.mode == SamplingMode::GridWalker { select(&probs, Selection::Greedy, &mut rng) } else { act };
+            let r = env.step(act)?;
+            step += 1;
+            done_steps += 1;
+            progress(done_steps, total);
+            reward_sum += r.reward;
+            cols.actions.push(recorded.index() as i64);
+            cols.proba.push(probs.map(|v| v as f32));
+            cols.rewards.push(r.reward);
+            if r.done {
+                break;
+            }
+            cols.starts.push(false);
+            write_obs(&env, step, &mut cols, &mut frame, &mut renderer, &mut render_rng)?;
+        }
+    }
+    write_arrays(&cfg.dir, cfg.task, &cols)?;
+    write_config(cfg, &name)?;
+    Ok(DatasetSummary { dir: cfg.dir.clone(), rows: cols.actions.len(), episodes: cfg.episodes as usize, mean_reward: reward_sum / cfg.episodes as f64 })
+}
+
+fn npz_err(path: &Path, e: impl std::fmt::Display) -> SimError {
+    SimError::Dataset { path: path.into(), reason: e.to_string() }
+}
+
+fn points(v: &[Point2]) -> Array2<f64> {
+    Array2::from_shape_fn((v.len(), 2), |(i, j)| if j == 0 { v[i].x } else { v[i].y })
+}
+
+/// Rewards are integers for TR and TE (the original's rewards are Python ints there).
+fn integer_rewards(task: Task) -> bool {
+    !matches!(task, Task::Circle)
+}
+
+fn write_arrays(dir: &Path, task: Task, c: &Columns) -> SimResult<()> {
+    write_npz_files(dir, c, integer_rewards(task))
+}
+
+fn write_npz_files(dir: &Path, c: &Columns, int_rewards: bool) -> SimResult<()> {
+    let p = dir.join("preprocessed_data.npz");
+    let f = fs::File::create(&p).map_err(|e| SimError::io(&p, e))?;
+    let mut npz = NpzWriter::new(BufWriter::new(f));
+    npz.add_array("actions", &Array1::from(c.actions.clone())).map_err(|e| npz_err(&p, e))?;
+    let proba = Array2::from_shape_fn((c.proba.len(), 4), |(i, j)| c.proba[i][j]);
+    npz.add_array("actions_proba", &proba).map_err(|e| npz_err(&p, e))?;
+    if int_rewards {
+        npz.add_array("rewards", &Array1::from(c.rewards.iter().map(|&r| r.round() as i64).collect::<Vec<_>>())).map_err(|e| npz_err(&p, e))?;
+    } else {
+        npz.add_array("rewards", &Array1::from(c.rewards.clone())).map_err(|e| npz_err(&p, e))?;
+    }
+    npz.add_array("episode_starts", &Array1::from(c.starts.clone())).map_err(|e| npz_err(&p, e))?;
+    npz.finish().map_err(|e| npz_err(&p, e))?;
+
+    let p = dir.join("ground_truth.npz");
+    let f = fs::File::create(&p).map_err(|e| SimError::io(&p, e))?;
+    let mut npz = NpzWriter::new(BufWriter::new(f));
+    npz.add_array("target_positions", &points(&c.targets)).map_err(|e| npz_err(&p, e))?;
+    npz.add_array("ground_truth_states", &points(&c.states)).map_err(|e| npz_err(&p, e))?;
+    npz.add_array("images_path", &UnicodeArray(c.paths.clone())).map_err(|e| npz_err(&p, e))?;
+    npz.finish().map_err(|e| npz_err(&p, e))?;
+    Ok(())
+}
+
+fn write_json(path: &Path, v: &serde_json::Value) -> SimResult<()> {
+    let s = serde_json::to_string_pretty(v).map_err(|e| npz_err(path, e))?;
+    fs::write(path, s).map_err(|e| SimError::io(path, e))
+}
+
+fn write_config(cfg: &DatasetConfig, name: &str) -> SimResult<()> {
+    let conf = json!({
+        "relative_pos": false,
+        "max_dist": "0",
+        "name": name,
+        "task": cfg.task.name(),
+        "policy": cfg.mode.name(),
+        "seed": cfg.seed,
+        "episodes": cfg.episodes,
+        "img_shape": [cfg.render.height, cfg.render.width, 3],
+        "short_episodes": cfg.short_episodes,
+        "generator": concat!("omnidrive-sim ", env!("CARGO_PKG_VERSION")),
+    });
+    write_json(&cfg.dir.join("dataset_config.json"), &conf)?;
+    let globals = json!({
+        "MAX_STEPS": 250, "STEP_DISTANCE": 0.1, "STEP_DISTANCE_TARGET": 0.05,
+        "MIN_X": -0.85, "MAX_X": 0.85, "MIN_Y": -0.85, "MAX_Y": 0.85,
+        "INIT_MIN_X": -0.7, "INIT_MAX_X": 0.7, "INIT_MIN_Y": -0.7, "INIT_MAX_Y": 0.7,
+        "DIST_TO_TARGET_THRESHOLD": 0.2, "RADIUS": 0.6125, "RL_CONTROL_FREQ": 20.0,
+        "N_DISCRETE_ACTIONS": 4, "RENDER_HEIGHT": cfg.render.height, "RENDER_WIDTH": cfg.render.width,
+        "simple_continual_target": cfg.task == Task::Reach,
+        "circular_continual_move": cfg.task == Task::Circle,
+        "escape_continual_move": matches!(cfg.task, Task::Escape(_)),
+        "short_episodes": cfg.short_episodes, "is_discrete": true,
+    });
+    write_json(&cfg.dir.join("env_globals.json"), &globals)
+}
+
+fn read_npz(path: &Path) -> SimResult<NpzReader<fs::File>> {
+    let f = fs::File::open(path).map_err(|e| SimError::io(path, e))?;
+    NpzReader::new(f).map_err(|e| npz_err(path, e))
+}
+
+/// Concatenates task datasets into `out` (robotics-rl-srl's `dataset_merger.py`):
+/// episodes keep their order, record folders are renumbered and copied, `images_path`
+/// is rewritten to the new name, and `dataset_config.json` lists the sources.
+pub fn merge_datasets(sources: &[PathBuf], out: &Path) -> SimResult<DatasetSummary> {
+    if sources.len() < 2 {
+        return Err(SimError::range("merge sources", sources.len(), "at least 2 datasets"));
+    }
+    prepare_dir(out)?;
+    let name = dataset_name(out);
+    let mut c = Columns::default();
+    let mut int_rewards = true;
+    let mut record_base = 0usize;
+    let mut src_info = Vec::new();
+    for src in sources {
+        let pre = src.join("preprocessed_data.npz");
+        let mut npz = read_npz(&pre)?;
+        let actions: Array1<i64> = npz.by_name("actions.npy").map_err(|e| npz_err(&pre, e))?;
+        let proba: Array2<f32> = npz.by_name("actions_proba.npy").map_err(|e| npz_err(&pre, e))?;
+        let starts: Array1<bool> = npz.by_name("episode_starts.npy").map_err(|e| npz_err(&pre, e))?;
+        let rewards: Vec<f64> = match npz.by_name::<ndarray::OwnedRepr<i64>, ndarray::Ix1>("rewards.npy") {
+            Ok(r) => r.iter().map(|&v| v as f64).collect(),
+            Err(_) => {
+                int_rewards = false;
+                let r: Array1<f64> = npz.by_name("rewards.npy").map_err(|e| npz_err(&pre, e))?;
+                r.to_vec()
+            }
+        };
+        let gt = src.join("ground_truth.npz");
+        let mut g = read_npz(&gt)?;
+        let targets: Array2<f64> = g.by_name("target_positions.npy").map_err(|e| npz_err(&gt, e))?;
+        let states: Array2<f64> = g.by_name("ground_truth_states.npy").map_err(|e| npz_err(&gt, e))?;
+        let n = actions.len();
+        if proba.nrows() != n || starts.len() != n || rewards.len() != n || states.nrows() != n {
+            return Err(SimError::Dataset { path: src.clone(), reason: format!("column lengths differ ({n} actions)") });
+        }
+        // records and frames in order
+        let mut records: Vec<PathBuf> = fs::read_dir(src)
+            .map_err(|e| SimError::io(src, e))?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.is_dir() && p.file_name().is_some_and(|n| n.to_string_lossy().starts_with("record_")))
+            .collect();
+        records.sort();
+        if records.len() != targets.nrows() {
+            return Err(SimError::Dataset { path: src.clone(), reason: format!("{} record folders but {} episodes", records.len(), targets.nrows()) });
+        }
+        let mut frames = 0usize;
+        for (k, rec) in records.iter().enumerate() {
+            let new_rec = format!("record_{:03}", record_base + k);
+            let dst = out.join(&new_rec);
+            fs::create_dir_all(&dst).map_err(|e| SimError::io(&dst, e))?;
+            let mut files: Vec<PathBuf> = fs::read_dir(rec).map_err(|e| SimError::io(rec, e))?.filter_map(|e| e.ok().map(|e| e.path())).collect();
+            files.sort();
+            for f in files {
+                let fname = f.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+                fs::copy(&f, dst.join(&fname)).map_err(|e| SimError::io(&f, e))?;
+                let stem = fname.trim_end_matches(".jpg");
+                c.paths.push(format!("{name}/{new_rec}/{stem}"));
+                frames += 1;
+            }
+        }
+        if frames != n {
+            return Err(SimError::Dataset { path: src.clone(), reason: format!("{frames} frames but {n} rows") });
+        }
+        record_base += records.len();
+        c.actions.extend(actions.iter());
+        c.proba.extend(proba.rows().into_iter().map(|r| [r[0], r[1], r[2], r[3]]));
+        c.rewards.extend(rewards);
+        c.starts.extend(starts.iter());
+        c.targets.extend(targets.rows().into_iter().map(|r| Point2::new(r[0], r[1])));
+        c.states.extend(states.rows().into_iter().map(|r| Point2::new(r[0], r[1])));
+        src_info.push(json!({ "path": src.display().to_string(), "rows": n, "episodes": records.len() }));
+    }
+    write_npz_files(out, &c, int_rewards)?;
+    write_json(&out.join("dataset_config.json"), &json!({ "relative_pos": false, "max_dist": "0", "name": name, "merged_from": src_info }))?;
+    let episodes = c.targets.len();
+    let mean = c.rewards.iter().sum::<f64>() / episodes.max(1) as f64;
+    Ok(DatasetSummary { dir: out.into(), rows: c.actions.len(), episodes, mean_reward: mean })
+}
