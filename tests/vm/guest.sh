@@ -17,18 +17,19 @@ port() {  # $1 = port name given by run-in-vm -> /dev/vportNpM
 out=$(port omnidrive.stdout) || out="$run/stdout"
 err=$(port omnidrive.stderr) || err="$run/stderr"
 
-status() {  # $1 = exit status; written atomically so a half-written file never counts
-  echo "$1" > "$run/rc.tmp" && mv "$run/rc.tmp" "$run/rc"
-  sync
+status() {  # $1 = exit status (run-in-vm reads it after QEMU is gone; init syncs)
+  echo "$1" > "$run/rc"
 }
 
-{
-  ip link add dev vcan0 type vcan && ip link set up vcan0
-} >>"$err" 2>&1 || { echo "omnidrive-vm: creating vcan0 failed" >>"$err"; status 125; exit 0; }
-ip link set lo up 2>>"$err"
+# Few processes: each exec of a host binary over 9p costs ~0.1-0.5 s of emulated CPU.
+printf 'link add dev vcan0 type vcan\nlink set up vcan0\nlink set up lo\n' | ip -batch - >>"$err" 2>&1 \
+  || { echo "omnidrive-vm: creating vcan0 failed (ip -batch above)" >>"$err"; status 125; exit 0; }
 
+read -r release < /proc/sys/kernel/osrelease
+read -r kversion < /proc/sys/kernel/version
+read -r up _ < /proc/uptime
 {
-  echo "omnidrive-vm: guest kernel $(uname -r) $(uname -v); userspace after $(cut -d" " -f1 /proc/uptime) s"
+  echo "omnidrive-vm: guest kernel $release $kversion; userspace after $up s"
   ip -details link show vcan0
 } >>"$out" 2>>"$err"
 
