@@ -77,6 +77,7 @@ def cmd_monitor(args: argparse.Namespace) -> int:
 
 def cmd_estop(args: argparse.Namespace) -> int:
     from .robot import Robot, RobotTimeout
+    from .state import enum_name
 
     with Robot(_bus(args), own_bus=True, exit_policy="none") as robot:
         robot.estop(bus_wide=not args.firmware_only)
@@ -84,7 +85,7 @@ def cmd_estop(args: argparse.Namespace) -> int:
         if args.wait:
             try:
                 s = robot.estop(bus_wide=False, wait=True, timeout=args.wait)
-                print(f"firmware reports {s.status.state.name}, fault {s.status.fault_kind!r}")
+                print(f"firmware reports {s.status.state.name}, fault {enum_name(s.status.fault_kind)}")
             except RobotTimeout as e:
                 print(f"no ESTOP status from the firmware: {e}", file=sys.stderr)
                 return 1

@@ -114,13 +114,14 @@ class Codec:
         except KeyError:
             raise DbcError(f"the DBC has no message {name!r}; is it older than this bridge?") from None
 
-    def encode(self, name: str, signals: Optional[Mapping[str, Any]] = None) -> can.Message:
-        """A standard-id frame for DBC message `name` with `signals` (physical values)."""
+    def encode(self, name: str, signals: Optional[Mapping[str, Any]] = None, raw: bool = False) -> can.Message:
+        """A standard-id frame for DBC message `name` with `signals`: physical values,
+        or with `raw` the integers that go on the wire (no DBC scaling)."""
         m = self.message(name)
         if m.is_extended_frame:
             raise DbcError(f"{name}: the DBC marks it extended; the project uses 11-bit ids only")
         try:
-            data = m.encode(dict(signals or {}), scaling=True, strict=True) if m.signals else b""
+            data = m.encode(dict(signals or {}), scaling=not raw, strict=True) if m.signals else b""
         except Exception as e:
             raise ValueError(f"{name}: cannot encode {dict(signals or {})}: {e}") from e
         return can.Message(arbitration_id=m.frame_id, data=data, is_extended_id=False)

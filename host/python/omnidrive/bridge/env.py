@@ -27,7 +27,7 @@ import numpy as np
 from gymnasium import spaces
 
 from .robot import STEP_DISTANCE, Robot, RobotError
-from .state import FwState, Mode, RobotState
+from .state import FwState, Mode, RobotState, enum_name
 
 FrameSource = Callable[[RobotState], np.ndarray]
 # reward(previous info, action, info) -> (reward, terminated)
@@ -102,7 +102,7 @@ class OmniRobotCanEnv(gym.Env):
             "x": o.x if o else math.nan, "y": o.y if o else math.nan, "yaw": o.yaw if o else math.nan,
             "moved": moved, "bumped": bumped, "step": self._steps,
             "state": st.state.name if st else None,
-            "fault": (st.fault_kind.name if hasattr(st.fault_kind, "name") else st.fault_kind) if st else None,
+            "fault": enum_name(st.fault_kind) if st else None,
             "action_probs": state.action_probs.probs if state.action_probs else None,
         }
 
@@ -110,7 +110,7 @@ class OmniRobotCanEnv(gym.Env):
         super().reset(seed=seed)
         s = self.robot.state
         if s.status is not None and s.status.state.latched:
-            raise RobotError(f"robot is latched in {s.status.state.name} ({s.status.fault_kind!r}); "
+            raise RobotError(f"robot is latched in {s.status.state.name} ({enum_name(s.status.fault_kind)}); "
                              "clear it deliberately (robot.clear_fault()) before reset()")
         if s.status is None or s.status.state != FwState.RUNNING:
             s = self.robot.arm(timeout=self.arm_timeout)

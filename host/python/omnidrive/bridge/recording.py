@@ -16,6 +16,7 @@ whitespace ignore it.
 
 from __future__ import annotations
 
+import copy
 import os
 import threading
 from pathlib import Path
@@ -52,11 +53,15 @@ class Recorder(can.Listener):
     hands each sent frame to its recorders itself, marked ``is_rx=False``.
 
     ``channel`` is the interface name written for frames that carry none (candump
-    needs one); ``vcan0`` by default, as on the HIL bus.
+    needs one); ``vcan0`` by default, as on the HIL bus. With ``force_channel`` every
+    frame is written under ``channel`` (a log of one bus, whatever python-can's
+    interface calls it, e.g. a ``virtual`` bus's random channel name).
     """
 
-    def __init__(self, path: PathLike, channel: str = "vcan0") -> None:
+    def __init__(self, path: PathLike, channel: str = "vcan0", force_channel: bool = False) -> None:
         self.path = Path(path)
+        self.channel = channel
+        self.force_channel = force_channel
         _check_suffix(self.path, "recording")
         try:
             if self.path.suffix.lower() == ".log":
@@ -67,6 +72,7 @@ class Recorder(can.Listener):
             raise RecordingError(f"cannot open {str(self.path)!r} for writing: {e}") from e
         self._lock = threading.Lock()
         self._closed = False
+        self._last_t: float | None = None
         self.count = 0
 
     def write(self, msg: can.Message) -> None:
@@ -74,6 +80,15 @@ class Recorder(can.Listener):
         with self._lock:
             if self._closed:
                 return
+            if self.force_channel and msg.channel != self.channel:
+                msg = copy.copy(msg)
+                msg.channel = self.channel
+            # Sent and received frames reach us from different threads with their own
+            # stamps; keep the file monotonic (canplayer replays by timestamp).
+            if self._last_t is not None and (msg.timestamp or 0.0) < self._last_t:
+                msg = copy.copy(msg)
+                msg.timestamp = self._last_t
+            self._last_t = msg.timestamp
             self._writer.on_message_received(msg)
             self.count += 1
 

@@ -48,12 +48,20 @@ from .state import (
     RobotState,
     StateTracker,
     check_names,
+    enum_name,
     motor_message_name,
 )
 
 ACTION_STOP = 4
 STEP_DISTANCE = 0.1  # m, robotics-rl-srl STEP_DISTANCE
 VELOCITY_KEEPALIVE_S = 0.05  # 20 Hz, the control frequency; well inside the deadman
+
+
+def milli(v: float) -> int:
+    """Quantises to the wire's milli-units, rounding half away from zero as Rust's
+    ``f64::round`` does (cantools' own scaling rounds half to even, which would make
+    0.0005 m/s a different frame from the Rust side's)."""
+    return int(math.copysign(math.floor(abs(v) * 1000.0 + 0.5), v))
 
 
 class RobotError(Exception):
@@ -235,9 +243,11 @@ class Robot:
         """``Fw_Arm``; with `wait`, blocks until the status says Running (raises
         :class:`RobotError` at once if the robot latches Fault/EStop meanwhile, or if
         it is latched already: call :meth:`clear_fault` first)."""
+        if wait and self.state.status is None:  # just connected: learn the state before acting
+            self.wait_for(lambda s: s.status is not None, timeout, "the first Fw_Status")
         st = self.state.status
         if st is not None and st.state.latched:
-            raise RobotError(f"robot is latched in {st.state.name} ({st.fault_kind!r} node {st.fault_node}); "
+            raise RobotError(f"robot is latched in {st.state.name} ({enum_name(st.fault_kind)} node {st.fault_node}); "
                              "call clear_fault() before arm()")
         t0 = self._now()
         self._send_fw("Fw_Arm")
@@ -248,7 +258,8 @@ class Robot:
             timeout, "state RUNNING after Fw_Arm")
         if s.status.state != FwState.RUNNING:
             raise RobotError(f"arming failed: robot latched {s.status.state.name}, fault "
-                             f"{s.status.fault_kind!r} on node {s.status.fault_node}")
+                             f"{enum_name(s.status.fault_kind)} on node {s.status.fault_node}; "
+                             "fix the cause, then clear_fault() and arm() again")
         return s
 
     def disarm(self, wait: bool = True, timeout: float = 2.0) -> RobotState:
@@ -323,7 +334,8 @@ class Robot:
         for n, v in zip(("vx", "vy", "omega"), vals):
             if not math.isfinite(v) or abs(v) > 32.767:
                 raise ValueError(f"{n} = {v!r}: must be finite and within ±32.767 (i16 milli-units)")
-        msg = self.codec.encode("Fw_Teleop_Velocity", {"Vx": vals[0], "Vy": vals[1], "Omega": vals[2]})
+        msg = self.codec.encode("Fw_Teleop_Velocity", {k: milli(v) for k, v in zip(("Vx", "Vy", "Omega"), vals)},
+                                raw=True)
         self._stop_keepalive()
         self.send(msg)
         if keepalive:
@@ -387,11 +399,14 @@ class Robot:
     def record(self, path: PathLike, channel: Optional[str] = None) -> Recorder:
         """Starts logging every frame (received and sent) to `path` (candump -L for
         ``.log``; ``.asc``, ``.blf`` ... by suffix). Stop with ``recorder.stop()`` or
-        :meth:`stop_recording`; :meth:`close` stops all."""
+        :meth:`stop_recording`; :meth:`close` stops all.
+
+        `channel`: the interface name every line gets (default: the bus's channel when
+        it is a plain name such as ``vcan0``, else ``vcan0``)."""
         if channel is None:
             ch = getattr(self.bus, "channel", None)
             channel = ch if isinstance(ch, str) and ch.replace("_", "").isalnum() else "vcan0"
-        rec = Recorder(path, channel=channel)
+        rec = Recorder(path, channel=channel, force_channel=True)
         self._recorders.append(rec)
         return rec
 

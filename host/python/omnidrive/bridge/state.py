@@ -72,6 +72,12 @@ class FaultKind(enum.IntEnum):
     ESTOP_AXIS = 8
 
 
+def enum_name(v) -> str:
+    """The name of an enum value, or the number for values the enum does not know
+    (the DBC allows fault kinds up to 31; a newer firmware may send one)."""
+    return v.name if hasattr(v, "name") else str(v)
+
+
 def _enum(cls, v):
     try:
         return cls(int(v))
