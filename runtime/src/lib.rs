@@ -24,6 +24,8 @@ mod engine;
 pub mod format;
 mod kernels;
 mod model;
+#[cfg(feature = "std")]
+pub mod bench;
 pub mod preprocess;
 
 pub use engine::{Output, RunError, UniformSource};

@@ -71,7 +71,8 @@ fn discorl_shaped_student_matches_reference_fused_and_unfused() {
 fn conv_geometries_match_reference() {
     let mut cfg_rng = Rng(12345);
     // kernel, stride, pads, cin, cout (odd sizes exercise vector tails and borders)
-    let cases: [([u32; 2], [u32; 2], [u32; 4], u32, u32); 10] = [
+    type Case = ([u32; 2], [u32; 2], [u32; 4], u32, u32);
+    let cases: [Case; 10] = [
         ([1, 1], [1, 1], [0, 0, 0, 0], 5, 7),
         ([3, 3], [1, 1], [1, 1, 1, 1], 3, 8),
         ([3, 3], [2, 2], [1, 1, 1, 1], 8, 33),

@@ -7,7 +7,7 @@ use omnidrive_runtime::{LoadError, Model};
 
 /// Loads a copy: a fresh `Vec<u8>` from the system allocator is at least 8-byte aligned.
 fn load_bytes(bytes: &[u8]) -> Result<(), LoadError> {
-    Model::load(&bytes.to_vec()).map(|_| ())
+    Model::load(bytes).map(|_| ())
 }
 
 #[test]
@@ -92,7 +92,11 @@ fn oversized_and_wrong_version_blobs_are_rejected() {
 fn misaligned_buffer_is_a_typed_error() {
     let blob = common::tiny_blob();
     let mut v = vec![0u8; blob.len() + 1];
-    let off = if v.as_ptr() as usize % 4 == 0 { 1 } else { 0 };
+    let off = if (v.as_ptr() as usize).is_multiple_of(4) {
+        1
+    } else {
+        0
+    };
     v[off..off + blob.len()].copy_from_slice(&blob);
     let slice = &v[off..off + blob.len()];
     assert_eq!(Model::load(slice).unwrap_err(), LoadError::MisalignedBuffer);

@@ -131,6 +131,33 @@ impl Model<'_> {
         Ok(Output::from_logits(logits))
     }
 
+    /// Like [`Model::run_with_isa`], also storing each op's wall time (seconds) into
+    /// `op_seconds[i]` (profiling; `std` only).
+    #[cfg(feature = "std")]
+    pub fn run_profiled(
+        &self,
+        isa: Isa,
+        arena: &mut [f32],
+        op_seconds: &mut [f64],
+    ) -> Result<Output, RunError> {
+        self.check_arena(arena)?;
+        if !isa.available() {
+            return Err(RunError::IsaUnavailable(isa));
+        }
+        for (i, op) in self.header().ops.iter().enumerate() {
+            let t = std::time::Instant::now();
+            self.exec(isa, op, arena)?;
+            if let Some(s) = op_seconds.get_mut(i) {
+                *s = t.elapsed().as_secs_f64();
+            }
+        }
+        let logits = arena.get(range(&self.header().logits)).ok_or(SPLIT)?;
+        if logits.iter().any(|x| !x.is_finite()) {
+            return Err(RunError::NonFiniteOutput);
+        }
+        Ok(Output::from_logits(logits))
+    }
+
     fn weight(&self, w: &WeightRef) -> Result<&[f32], RunError> {
         let s = w.offset as usize;
         self.weights()

@@ -61,7 +61,7 @@ pub fn parse_preamble(blob: &[u8]) -> Result<Preamble, LoadError> {
     }
     let header_end = PREAMBLE_LEN as u64 + p.header_len as u64;
     let weights_end = p.weights_offset as u64 + p.weights_len as u64;
-    if p.weights_offset as usize % WEIGHT_ALIGN != 0 {
+    if !(p.weights_offset as usize).is_multiple_of(WEIGHT_ALIGN) {
         return Err(LoadError::BadSections(
             "weight section is not 64-byte aligned",
         ));
@@ -69,7 +69,7 @@ pub fn parse_preamble(blob: &[u8]) -> Result<Preamble, LoadError> {
     if header_end > p.weights_offset as u64 {
         return Err(LoadError::BadSections("header overlaps the weight section"));
     }
-    if p.weights_len % 4 != 0 {
+    if !p.weights_len.is_multiple_of(4) {
         return Err(LoadError::BadSections(
             "weight section length is not a multiple of 4",
         ));
@@ -95,7 +95,7 @@ fn weights_as_f32(bytes: &[u8]) -> Result<&[f32], LoadError> {
     if cfg!(target_endian = "big") {
         return Err(LoadError::BigEndianHost);
     }
-    if bytes.as_ptr() as usize % core::mem::align_of::<f32>() != 0 {
+    if !(bytes.as_ptr() as usize).is_multiple_of(core::mem::align_of::<f32>()) {
         return Err(LoadError::MisalignedBuffer);
     }
     // SAFETY: the pointer is aligned for f32 (checked above), the length is a whole number of

@@ -230,10 +230,10 @@ fn validate_op(i: usize, op: &Op, arena_len: u32, weights_len: usize) -> R<()> {
             if !same_or_disjoint(&inr, &outr) {
                 return bad(at, "element-wise op output partly overlaps its input");
             }
-            if let OpKind::Clip { min, max } = op.kind {
-                if min.is_nan() || max.is_nan() || min > max {
-                    return bad(at, "clip bounds must not be NaN and min <= max");
-                }
+            if let OpKind::Clip { min, max } = op.kind
+                && (min.is_nan() || max.is_nan() || min > max)
+            {
+                return bad(at, "clip bounds must not be NaN and min <= max");
             }
             if matches!(op.kind, OpKind::Softmax) && (ins.h != 1 || ins.w != 1) {
                 return bad(at, "softmax is supported on 1x1xN vectors only");

@@ -56,6 +56,7 @@ pub(crate) struct LengthError;
 
 /// Convolution with fused bias / ReLU / optional max pool (`pool`: geometry + ring buffer).
 /// Checks every slice length against the geometry before entering the unsafe kernels.
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn conv2d(
     isa: Isa,
     g: &ConvGeom,

@@ -1,0 +1,101 @@
+//! Single-thread latency of the omnidrive runtime, per kernel ISA, with % of this core's
+//! measured FMA peak. With no arguments it benchmarks synthetic DisCoRL-shaped students at
+//! 224×224 and 64×64; otherwise each argument is a `.odm` blob path.
+//!
+//! `cargo run --release -p omnidrive-runtime --features std --bin omnidrive-rt-bench [--repeats N] [blob.odm ...]`
+
+use omnidrive_runtime::bench::{bench_blob, discorl_blob, fma_peak_gflops};
+use omnidrive_runtime::{Isa, Model};
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let mut args: Vec<String> = std::env::args().skip(1).collect();
+    let mut repeats = 50usize;
+    if let Some(i) = args.iter().position(|a| a == "--repeats") {
+        repeats = args.get(i + 1).ok_or("--repeats needs a number")?.parse()?;
+        args.drain(i..i + 2);
+    }
+    let profile = args.iter().any(|a| a == "--profile");
+    args.retain(|a| a != "--profile");
+    let mut models: Vec<(String, Vec<u8>)> = Vec::new();
+    if args.is_empty() {
+        models.push((
+            "discorl-224 (random weights)".into(),
+            discorl_blob(224, 64, 1),
+        ));
+        models.push((
+            "discorl-64 (random weights)".into(),
+            discorl_blob(64, 64, 2),
+        ));
+    }
+    for path in &args {
+        models.push((
+            path.clone(),
+            std::fs::read(path).map_err(|e| format!("{path}: {e}"))?,
+        ));
+    }
+    let isas: Vec<Isa> = [Isa::Avx512, Isa::Avx2Fma, Isa::Portable]
+        .into_iter()
+        .filter(|i| i.available())
+        .collect();
+    println!("single-core FMA peak:");
+    let peaks: Vec<(Isa, f64)> = isas.iter().map(|&i| (i, fma_peak_gflops(i))).collect();
+    for (i, p) in &peaks {
+        println!("  {i:?}: {p:.1} GFLOP/s");
+    }
+    let best_peak = peaks.iter().map(|p| p.1).fold(0.0, f64::max);
+    println!(
+        "{:<34} {:>9} {:>10} {:>10} {:>9} {:>9} {:>9} {:>11} {:>10}",
+        "model",
+        "isa",
+        "median ms",
+        "min ms",
+        "GFLOP/s",
+        "% peak",
+        "%pk@min",
+        "arena KiB",
+        "blob KiB"
+    );
+    for (name, blob) in &models {
+        let model = Model::load(blob)?;
+        let warmup = (repeats / 5).max(3);
+        for &isa in &isas {
+            let r = bench_blob(blob, isa, warmup, repeats)?;
+            println!(
+                "{:<34} {:>9} {:>10.3} {:>10.3} {:>9.1} {:>8.1}% {:>8.1}% {:>11.1} {:>10.1}",
+                name,
+                format!("{isa:?}"),
+                r.median_s * 1e3,
+                r.min_s * 1e3,
+                r.gflops(),
+                100.0 * r.gflops() / best_peak,
+                100.0 * 2.0 * r.macs as f64 / r.min_s / 1e9 / best_peak,
+                model.required_arena_bytes() as f64 / 1024.0,
+                blob.len() as f64 / 1024.0
+            );
+        }
+        println!("  ({} MMAC)", model.header().macs as f64 / 1e6);
+        if profile {
+            let mut arena = vec![0.0f32; model.required_arena_len()];
+            let n = model.header().ops.len();
+            let mut best = vec![f64::INFINITY; n];
+            let mut t = vec![0.0; n];
+            for _ in 0..repeats {
+                model.run_profiled(isas[0], &mut arena, &mut t)?;
+                for (b, x) in best.iter_mut().zip(&t) {
+                    *b = b.min(*x);
+                }
+            }
+            for (op, b) in model.header().ops.iter().zip(&best) {
+                let kind = format!("{:?}", op.kind);
+                println!(
+                    "    {:>8.3} ms  {:?} -> {:?}  {}",
+                    b * 1e3,
+                    op.input.shape,
+                    op.output.shape,
+                    &kind[..kind.len().min(40)]
+                );
+            }
+        }
+    }
+    Ok(())
+}
