@@ -13,11 +13,11 @@ use std::fmt::Write as _;
 use omnidrive_wheel_control::cansimple::{
     self, AxisState, ControlMode, Heartbeat, InputMode, Message, NodeId,
 };
+use omnidrive_wheel_control::protocol::CanFrame;
 use omnidrive_wheel_control::protocol::firmware::{
-    self, ActionProbs, Counters, FaultCode, FaultKind, FwMessage, FwState, ModelInfo, Mode,
+    self, ActionProbs, Counters, FaultCode, FaultKind, FwMessage, FwState, Mode, ModelInfo,
     Odometry, Status, TeleopVelocity, TimeSync,
 };
-use omnidrive_wheel_control::protocol::CanFrame;
 use omnidrive_wheel_control::protocol::frame::write_candump_log_line;
 
 /// xorshift64*: deterministic vectors without a dependency.
@@ -40,7 +40,7 @@ impl Rng {
     }
     /// A finite f32: mostly "physical" values, sometimes arbitrary bit patterns.
     fn f32(&mut self) -> f32 {
-        if self.next() % 4 == 0 {
+        if self.next().is_multiple_of(4) {
             loop {
                 let v = f32::from_bits(self.u32());
                 if v.is_finite() {
@@ -60,8 +60,16 @@ fn f(v: f32) -> String {
 fn line(t_us: u64, frame: &CanFrame, name: &str, signals: &[(&str, String)]) {
     let mut s = String::new();
     write_candump_log_line(&mut s, t_us, "vcan0", frame).unwrap();
-    let sig: Vec<String> = signals.iter().map(|(k, v)| format!("\"{k}\": {v}")).collect();
-    write!(s, "\t{{\"name\": \"{name}\", \"signals\": {{{}}}}}", sig.join(", ")).unwrap();
+    let sig: Vec<String> = signals
+        .iter()
+        .map(|(k, v)| format!("\"{k}\": {v}"))
+        .collect();
+    write!(
+        s,
+        "\t{{\"name\": \"{name}\", \"signals\": {{{}}}}}",
+        sig.join(", ")
+    )
+    .unwrap();
     println!("{s}");
 }
 
@@ -75,35 +83,59 @@ fn motor(t: u64, node: u8, msg: Message) {
                 ("Axis_Error", h.axis_error.to_string()),
                 ("Axis_State", h.axis_state.to_string()),
                 ("Procedure_Result", h.procedure_result.to_string()),
-                ("Trajectory_Done_Flag", (h.trajectory_done as u8).to_string()),
+                (
+                    "Trajectory_Done_Flag",
+                    (h.trajectory_done as u8).to_string(),
+                ),
             ],
         ),
         Message::Estop => ("Estop", vec![]),
-        Message::Error { active_errors, disarm_reason } => (
+        Message::Error {
+            active_errors,
+            disarm_reason,
+        } => (
             "Get_Error",
             vec![
                 ("Active_Errors", active_errors.to_string()),
                 ("Disarm_Reason", disarm_reason.to_string()),
             ],
         ),
-        Message::SetAxisState(s) => ("Set_Axis_State", vec![("Axis_Requested_State", s.0.to_string())]),
+        Message::SetAxisState(s) => (
+            "Set_Axis_State",
+            vec![("Axis_Requested_State", s.0.to_string())],
+        ),
         Message::EncoderEstimates { pos, vel } => (
             "Get_Encoder_Estimates",
             vec![("Pos_Estimate", f(pos)), ("Vel_Estimate", f(vel))],
         ),
-        Message::SetControllerMode { control_mode, input_mode } => (
+        Message::SetControllerMode {
+            control_mode,
+            input_mode,
+        } => (
             "Set_Controller_Mode",
-            vec![("Control_Mode", control_mode.0.to_string()), ("Input_Mode", input_mode.0.to_string())],
+            vec![
+                ("Control_Mode", control_mode.0.to_string()),
+                ("Input_Mode", input_mode.0.to_string()),
+            ],
         ),
         Message::SetInputVel { vel, torque_ff } => (
             "Set_Input_Vel",
             vec![("Input_Vel", f(vel)), ("Input_Torque_FF", f(torque_ff))],
         ),
-        Message::SetLimits { vel_limit, current_limit } => (
+        Message::SetLimits {
+            vel_limit,
+            current_limit,
+        } => (
             "Set_Limits",
-            vec![("Velocity_Limit", f(vel_limit)), ("Current_Limit", f(current_limit))],
+            vec![
+                ("Velocity_Limit", f(vel_limit)),
+                ("Current_Limit", f(current_limit)),
+            ],
         ),
-        Message::ClearErrors { identify } => ("Clear_Errors", vec![("Identify", (identify as u8).to_string())]),
+        Message::ClearErrors { identify } => (
+            "Clear_Errors",
+            vec![("Identify", (identify as u8).to_string())],
+        ),
         Message::GetErrorRequest | Message::GetEncoderEstimatesRequest => return,
     };
     line(t, &frame, &format!("Axis{node}_{name}"), &sigs);
@@ -115,7 +147,10 @@ fn fw(t: u64, msg: FwMessage) {
     let milli = |v: i16| format!("{}", v as f64 / 1000.0);
     let sigs: Vec<(&str, String)> = match msg {
         FwMessage::Estop | FwMessage::Arm | FwMessage::Disarm | FwMessage::ClearFault => vec![],
-        FwMessage::TimeSync(s) => vec![("Time_Us", s.time_us.to_string()), ("Tick", s.tick.to_string())],
+        FwMessage::TimeSync(s) => vec![
+            ("Time_Us", s.time_us.to_string()),
+            ("Tick", s.tick.to_string()),
+        ],
         FwMessage::SetMode(m) => vec![("Mode", (m as u8).to_string())],
         FwMessage::TeleopAction(a) => vec![("Action", a.to_string())],
         FwMessage::TeleopStep { dx, dy } => vec![("Dx", f(dx)), ("Dy", f(dy))],
@@ -127,7 +162,10 @@ fn fw(t: u64, msg: FwMessage) {
         FwMessage::Status(s) => vec![
             ("State", (s.state as u8).to_string()),
             ("Mode", (s.mode as u8).to_string()),
-            ("Last_Action", s.last_action.unwrap_or(firmware::NO_ACTION).to_string()),
+            (
+                "Last_Action",
+                s.last_action.unwrap_or(firmware::NO_ACTION).to_string(),
+            ),
             ("Fault_Kind", (s.fault.kind as u8).to_string()),
             ("Fault_Node", s.fault.node.to_string()),
             ("Frame_Seq", s.frame_seq.to_string()),
@@ -147,7 +185,11 @@ fn fw(t: u64, msg: FwMessage) {
         ],
         FwMessage::ActionProbs(p) => {
             let names = ["P0", "P1", "P2", "P3"];
-            names.iter().zip(p.q).map(|(n, q)| (*n, format!("{}", q as f64 / 65535.0))).collect()
+            names
+                .iter()
+                .zip(p.q)
+                .map(|(n, q)| (*n, format!("{}", q as f64 / 65535.0)))
+                .collect()
         }
         FwMessage::ModelInfo(m) => vec![
             ("Blob_Crc32", m.blob_crc32.to_string()),
@@ -166,11 +208,23 @@ fn main() {
         t
     };
     // The DESIGN.md test vectors first.
-    motor(tick(), 1, Message::SetInputVel { vel: -2.5, torque_ff: 0.25 });
+    motor(
+        tick(),
+        1,
+        Message::SetInputVel {
+            vel: -2.5,
+            torque_ff: 0.25,
+        },
+    );
     motor(
         tick(),
         2,
-        Message::Heartbeat(Heartbeat { axis_error: 0, axis_state: 8, procedure_result: 0, trajectory_done: false }),
+        Message::Heartbeat(Heartbeat {
+            axis_error: 0,
+            axis_state: 8,
+            procedure_result: 0,
+            trajectory_done: false,
+        }),
     );
     for _ in 0..25 {
         for node in 0..=cansimple::MAX_NODE_ID {
@@ -182,22 +236,42 @@ fn main() {
                     trajectory_done: r.u8() & 1 == 1,
                 }),
                 Message::Estop,
-                Message::Error { active_errors: r.u32(), disarm_reason: r.u32() },
+                Message::Error {
+                    active_errors: r.u32(),
+                    disarm_reason: r.u32(),
+                },
                 Message::SetAxisState(AxisState(r.u32() % 15)),
-                Message::EncoderEstimates { pos: r.f32(), vel: r.f32() },
+                Message::EncoderEstimates {
+                    pos: r.f32(),
+                    vel: r.f32(),
+                },
                 Message::SetControllerMode {
                     control_mode: ControlMode(r.u32() % 4),
                     input_mode: InputMode(r.u32() % 8),
                 },
-                Message::SetInputVel { vel: r.f32(), torque_ff: r.f32() },
-                Message::SetLimits { vel_limit: r.f32(), current_limit: r.f32() },
-                Message::ClearErrors { identify: r.u8() & 1 == 1 },
+                Message::SetInputVel {
+                    vel: r.f32(),
+                    torque_ff: r.f32(),
+                },
+                Message::SetLimits {
+                    vel_limit: r.f32(),
+                    current_limit: r.f32(),
+                },
+                Message::ClearErrors {
+                    identify: r.u8() & 1 == 1,
+                },
             ];
             for m in msgs {
                 motor(tick(), node, m);
             }
         }
-        let states = [FwState::Disarmed, FwState::Arming, FwState::Running, FwState::Fault, FwState::EStop];
+        let states = [
+            FwState::Disarmed,
+            FwState::Arming,
+            FwState::Running,
+            FwState::Fault,
+            FwState::EStop,
+        ];
         let kinds = [
             FaultKind::None,
             FaultKind::HeartbeatLost,
@@ -209,16 +283,26 @@ fn main() {
             FaultKind::EstopBus,
             FaultKind::EstopAxis,
         ];
-        let mode = if r.u8() & 1 == 0 { Mode::Auto } else { Mode::Teleop };
+        let mode = if r.u8() & 1 == 0 {
+            Mode::Auto
+        } else {
+            Mode::Teleop
+        };
         let fws = [
             FwMessage::Estop,
-            FwMessage::TimeSync(TimeSync { time_us: r.next() & firmware::TIME_SYNC_MAX_US, tick: r.u16() }),
+            FwMessage::TimeSync(TimeSync {
+                time_us: r.next() & firmware::TIME_SYNC_MAX_US,
+                tick: r.u16(),
+            }),
             FwMessage::Arm,
             FwMessage::Disarm,
             FwMessage::ClearFault,
             FwMessage::SetMode(mode),
             FwMessage::TeleopAction(r.u8() % 5),
-            FwMessage::TeleopStep { dx: r.f32(), dy: r.f32() },
+            FwMessage::TeleopStep {
+                dx: r.f32(),
+                dy: r.f32(),
+            },
             FwMessage::TeleopVelocity(TeleopVelocity {
                 vx_mm_s: r.u16() as i16,
                 vy_mm_s: r.u16() as i16,
@@ -227,8 +311,15 @@ fn main() {
             FwMessage::Status(Status {
                 state: states[(r.u8() % 5) as usize],
                 mode,
-                last_action: if r.u8() % 3 == 0 { None } else { Some(r.u8() % 5) },
-                fault: FaultCode { kind: kinds[(r.u8() % 9) as usize], node: r.u8() % 8 },
+                last_action: if r.u8().is_multiple_of(3) {
+                    None
+                } else {
+                    Some(r.u8() % 5)
+                },
+                fault: FaultCode {
+                    kind: kinds[(r.u8() % 9) as usize],
+                    node: r.u8() % 8,
+                },
                 frame_seq: r.u16(),
                 inference_us: r.u16(),
             }),
@@ -247,7 +338,11 @@ fn main() {
             FwMessage::ActionProbs(
                 ActionProbs::from_probs([0, 1, 2, 3].map(|_| (r.u16() as f32) / 65535.0)).unwrap(),
             ),
-            FwMessage::ModelInfo(ModelInfo { blob_crc32: r.u32(), input_width: r.u16(), input_height: r.u16() }),
+            FwMessage::ModelInfo(ModelInfo {
+                blob_crc32: r.u32(),
+                input_width: r.u16(),
+                input_height: r.u16(),
+            }),
         ];
         for m in fws {
             fw(tick(), m);

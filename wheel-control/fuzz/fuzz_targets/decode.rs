@@ -10,10 +10,10 @@
 use embedded_can::{ExtendedId, Frame, Id, StandardId};
 use libfuzzer_sys::fuzz_target;
 use omnidrive_wheel_control::cansimple::{self, AxisState, Message};
-use omnidrive_wheel_control::protocol::{self, firmware, BusMessage, CanFrame};
+use omnidrive_wheel_control::protocol::{self, BusMessage, CanFrame, firmware};
 use omnidrive_wheel_control::supervisor::{
-    EStopSource, FrameBuf, State, Supervisor, SupervisorConfig, TickBuf, TxError,
-    MAX_FRAMES_PER_TICK,
+    EStopSource, FrameBuf, MAX_FRAMES_PER_TICK, State, Supervisor, SupervisorConfig, TickBuf,
+    TxError,
 };
 
 fn frame_from(bytes: &[u8]) -> Option<CanFrame> {
@@ -52,13 +52,25 @@ fn check_outgoing(f: &CanFrame, state_before: State, state_after: State, ever_ar
         assert!(is_stop(&msg), "{msg:?} sent although never armed");
     }
     if msg == Message::SetAxisState(AxisState::CLOSED_LOOP_CONTROL) {
-        assert_eq!(state_before, State::Arming, "CLOSED_LOOP requested outside Arming");
+        assert_eq!(
+            state_before,
+            State::Arming,
+            "CLOSED_LOOP requested outside Arming"
+        );
     }
     if let Message::SetInputVel { vel, torque_ff } = msg {
         assert!(vel.is_finite() && torque_ff.is_finite());
         if vel != 0.0 {
-            assert_eq!(state_before, State::Running, "non-zero velocity outside Running");
-            assert_eq!(state_after, State::Running, "non-zero velocity outside Running");
+            assert_eq!(
+                state_before,
+                State::Running,
+                "non-zero velocity outside Running"
+            );
+            assert_eq!(
+                state_after,
+                State::Running,
+                "non-zero velocity outside Running"
+            );
         }
     }
 }
@@ -84,7 +96,9 @@ fuzz_target!(|data: &[u8]| {
         let _ = protocol::frame::parse_candump_log_line(s);
     }
     // 3. The supervisor driven by a stream of operations.
-    let Ok(mut sup) = Supervisor::new(SupervisorConfig::default()) else { return };
+    let Ok(mut sup) = Supervisor::new(SupervisorConfig::default()) else {
+        return;
+    };
     let mut now = 0u64;
     let mut ever_armed = false;
     let mut rest = data;
