@@ -27,7 +27,9 @@ impl Default for MonotonicClock {
 impl MonotonicClock {
     /// Starts counting now.
     pub fn new() -> Self {
-        Self { start: Instant::now() }
+        Self {
+            start: Instant::now(),
+        }
     }
     /// µs since [`MonotonicClock::new`].
     pub fn now_us(&self) -> u64 {
@@ -37,7 +39,9 @@ impl MonotonicClock {
 
 /// A sync frame that would move virtual time backwards.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Error)]
-#[error("lockstep time went backwards from {previous_us} µs to {got_us} µs: the simulator restarted or two simulators share the bus")]
+#[error(
+    "lockstep time went backwards from {previous_us} µs to {got_us} µs: the simulator restarted or two simulators share the bus"
+)]
 pub struct TimeWentBackwards {
     /// Last accepted time.
     pub previous_us: u64,
@@ -59,7 +63,10 @@ impl LockstepClock {
         if let Some(prev) = self.now_us
             && t_us < prev
         {
-            return Err(TimeWentBackwards { previous_us: prev, got_us: t_us });
+            return Err(TimeWentBackwards {
+                previous_us: prev,
+                got_us: t_us,
+            });
         }
         self.now_us = Some(t_us);
         self.ticks += 1;
@@ -85,7 +92,13 @@ mod tests {
         assert_eq!(c.now_us(), 0);
         assert_eq!(c.sync(10_000), Ok(10_000));
         assert_eq!(c.sync(10_000), Ok(10_000));
-        assert_eq!(c.sync(9_999), Err(TimeWentBackwards { previous_us: 10_000, got_us: 9_999 }));
+        assert_eq!(
+            c.sync(9_999),
+            Err(TimeWentBackwards {
+                previous_us: 10_000,
+                got_us: 9_999
+            })
+        );
         assert_eq!(c.now_us(), 10_000);
         assert_eq!(c.ticks(), 2);
     }

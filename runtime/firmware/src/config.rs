@@ -8,13 +8,17 @@
 
 use std::path::{Path, PathBuf};
 
+use omnidrive_runtime::control::{self, ControlConfig};
+use omnidrive_wheel_control::cansimple::InputMode;
 use omnidrive_wheel_control::geometry::RobotGeometry;
 use omnidrive_wheel_control::motion::MotionConfig;
+use omnidrive_wheel_control::protocol::firmware::{Mode, ModelInfo};
+use omnidrive_wheel_control::supervisor::SupervisorConfig;
 use serde::Deserialize;
 use thiserror::Error;
 
-use crate::frame_source::replay::ReplayTiming;
 use crate::frame_header::MAX_SIDE;
+use crate::frame_source::replay::ReplayTiming;
 
 /// `[can]`: the bus.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -162,7 +166,9 @@ fn default_status_period() -> u32 {
 
 impl Default for StatusConfig {
     fn default() -> Self {
-        Self { period_ms: default_status_period() }
+        Self {
+            period_ms: default_status_period(),
+        }
     }
 }
 
@@ -200,14 +206,31 @@ pub struct SupervisorSection {
     pub heartbeat_period_ms: u32,
     /// Longest the arming sequence may take before it is a fault.
     pub arming_timeout_ms: u32,
-    /// Longest the loop may go without a fresh motion decision before the wheels are
-    /// zeroed (deadman).
+    /// Longest the loop may go without a fresh motion decision (policy output, teleop
+    /// command) before the wheels are zeroed; also the supervisor's setpoint deadman.
     pub deadman_ms: u32,
+    /// ODrive input mode requested while arming: `passthrough` or `vel_ramp`.
+    pub input_mode: InputModeName,
+}
+
+/// `supervisor.input_mode`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum InputModeName {
+    /// Setpoints applied as sent (the firmware does the ramping).
+    Passthrough,
+    /// The ODrive ramps to each setpoint at its own configured rate.
+    VelRamp,
 }
 
 impl Default for SupervisorSection {
     fn default() -> Self {
-        Self { heartbeat_period_ms: 100, arming_timeout_ms: 2_000, deadman_ms: 300 }
+        Self {
+            heartbeat_period_ms: 100,
+            arming_timeout_ms: 2_000,
+            deadman_ms: 150,
+            input_mode: InputModeName::Passthrough,
+        }
     }
 }
 
@@ -245,15 +268,20 @@ pub enum ConfigError {
 impl Config {
     /// Reads, parses and validates `path`.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read { path: path.into(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            path: path.into(),
+            source,
+        })?;
         Self::parse(&text, path)
     }
 
     /// Parses and validates TOML text; `path` is used in messages and to resolve
     /// relative paths (relative to the config file's directory).
     pub fn parse(text: &str, path: &Path) -> Result<Self, ConfigError> {
-        let mut cfg: Config =
-            toml::from_str(text).map_err(|e| ConfigError::Parse { path: path.into(), message: e.to_string() })?;
+        let mut cfg: Config = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            path: path.into(),
+            message: e.to_string(),
+        })?;
         let base = path.parent().unwrap_or(Path::new("."));
         let resolve = |p: &mut PathBuf| {
             if p.is_relative() {
@@ -272,35 +300,74 @@ impl Config {
     }
 
     fn validate(&self, path: &Path) -> Result<(), ConfigError> {
-        let bad = |field: &str, reason: String| ConfigError::Invalid { path: path.into(), field: field.into(), reason };
+        let bad = |field: &str, reason: String| ConfigError::Invalid {
+            path: path.into(),
+            field: field.into(),
+            reason,
+        };
         if self.can.interface.trim().is_empty() {
-            return Err(bad("can.interface", "must name a SocketCAN interface (e.g. \"vcan0\") or \"fake\"".into()));
+            return Err(bad(
+                "can.interface",
+                "must name a SocketCAN interface (e.g. \"vcan0\") or \"fake\"".into(),
+            ));
         }
         if self.can.interface.len() > 15 {
-            return Err(bad("can.interface", format!("{:?} is longer than Linux's 15-character interface names", self.can.interface)));
+            return Err(bad(
+                "can.interface",
+                format!(
+                    "{:?} is longer than Linux's 15-character interface names",
+                    self.can.interface
+                ),
+            ));
         }
         if !(1..=100).contains(&self.clock.control_period_ms) {
-            return Err(bad("clock.control_period_ms", format!("{} ms is outside 1..=100", self.clock.control_period_ms)));
+            return Err(bad(
+                "clock.control_period_ms",
+                format!("{} ms is outside 1..=100", self.clock.control_period_ms),
+            ));
         }
-        self.robot.validate().map_err(|e| bad("robot", e.to_string()))?;
-        self.motion.validate().map_err(|e| bad("motion", e.to_string()))?;
+        self.robot
+            .validate()
+            .map_err(|e| bad("robot", e.to_string()))?;
+        self.motion
+            .validate()
+            .map_err(|e| bad("motion", e.to_string()))?;
         let s = &self.supervisor;
         for (field, v, lo, hi) in [
-            ("supervisor.heartbeat_period_ms", s.heartbeat_period_ms, 1, 10_000),
-            ("supervisor.arming_timeout_ms", s.arming_timeout_ms, 10, 60_000),
+            (
+                "supervisor.heartbeat_period_ms",
+                s.heartbeat_period_ms,
+                1,
+                10_000,
+            ),
+            (
+                "supervisor.arming_timeout_ms",
+                s.arming_timeout_ms,
+                10,
+                60_000,
+            ),
             ("supervisor.deadman_ms", s.deadman_ms, 1, 10_000),
         ] {
             if !(lo..=hi).contains(&v) {
                 return Err(bad(field, format!("{v} ms is outside {lo}..={hi}")));
             }
         }
+        self.supervisor_config()
+            .validate()
+            .map_err(|e| bad("supervisor", e.to_string()))?;
         if !(self.policy.velocity_mps.is_finite() && self.policy.velocity_mps > 0.0) {
-            return Err(bad("policy.velocity_mps", format!("{} must be a finite speed > 0", self.policy.velocity_mps)));
+            return Err(bad(
+                "policy.velocity_mps",
+                format!("{} must be a finite speed > 0", self.policy.velocity_mps),
+            ));
         }
         if self.policy.velocity_mps > self.motion.max_speed_mps {
             return Err(bad(
                 "policy.velocity_mps",
-                format!("{} m/s exceeds motion.max_speed_mps = {}", self.policy.velocity_mps, self.motion.max_speed_mps),
+                format!(
+                    "{} m/s exceeds motion.max_speed_mps = {}",
+                    self.policy.velocity_mps, self.motion.max_speed_mps
+                ),
             ));
         }
         let f = &self.frames;
@@ -311,10 +378,16 @@ impl Config {
         }
         match f.source {
             FrameSourceKind::Socket if f.socket_path.is_none() => {
-                return Err(bad("frames.socket_path", "required when frames.source = \"socket\"".into()));
+                return Err(bad(
+                    "frames.socket_path",
+                    "required when frames.source = \"socket\"".into(),
+                ));
             }
             FrameSourceKind::Replay if f.replay_dir.is_none() => {
-                return Err(bad("frames.replay_dir", "required when frames.source = \"replay\"".into()));
+                return Err(bad(
+                    "frames.replay_dir",
+                    "required when frames.source = \"replay\"".into(),
+                ));
             }
             FrameSourceKind::V4l2 => {
                 return Err(bad(
@@ -325,9 +398,50 @@ impl Config {
             _ => {}
         }
         if !(1..=60_000).contains(&self.status.period_ms) {
-            return Err(bad("status.period_ms", format!("{} ms is outside 1..=60000", self.status.period_ms)));
+            return Err(bad(
+                "status.period_ms",
+                format!("{} ms is outside 1..=60000", self.status.period_ms),
+            ));
         }
         Ok(())
+    }
+
+    /// The supervisor's settings: node ids from `[robot]`, timeouts from `[supervisor]`,
+    /// the setpoint sanity bound 10 % above `motion.max_motor_rev_s`.
+    pub fn supervisor_config(&self) -> SupervisorConfig {
+        SupervisorConfig {
+            nodes: self.robot.node_ids(),
+            heartbeat_period_us: self.supervisor.heartbeat_period_ms as u64 * 1000,
+            arming_timeout_us: self.supervisor.arming_timeout_ms as u64 * 1000,
+            deadman_timeout_us: self.supervisor.deadman_ms as u64 * 1000,
+            input_mode: match self.supervisor.input_mode {
+                InputModeName::Passthrough => InputMode::PASSTHROUGH,
+                InputModeName::VelRamp => InputMode::VEL_RAMP,
+            },
+            max_wheel_rev_s: self.motion.max_motor_rev_s * 1.1,
+        }
+    }
+
+    /// The control loop's settings.
+    pub fn control_config(&self, model_info: Option<ModelInfo>) -> ControlConfig {
+        ControlConfig {
+            geometry: self.robot,
+            motion: self.motion,
+            supervisor: self.supervisor_config(),
+            policy_motion: match self.policy.motion {
+                PolicyMotion::Step => control::PolicyMotion::Step,
+                PolicyMotion::Velocity => control::PolicyMotion::Velocity {
+                    speed_mps: self.policy.velocity_mps,
+                },
+            },
+            start_mode: match self.policy.start_mode {
+                StartMode::Auto => Mode::Auto,
+                StartMode::Teleop => Mode::Teleop,
+            },
+            decision_timeout_us: self.supervisor.deadman_ms as u64 * 1000,
+            status_period_us: self.status.period_ms as u64 * 1000,
+            model_info,
+        }
     }
 
     /// Where the previous good model blob is kept: `<model>.prev`.
@@ -360,11 +474,18 @@ mod tests {
         assert_eq!(c.clock.mode, ClockMode::Lockstep);
         let preset = RobotGeometry::rl_srl_omnirobot();
         for (w, p) in c.robot.wheels.iter().zip(preset.wheels.iter()) {
-            assert!((w.angle_rad - p.angle_rad).abs() < 1e-6 && w.sign == p.sign && w.node_id == p.node_id);
+            assert!(
+                (w.angle_rad - p.angle_rad).abs() < 1e-6
+                    && w.sign == p.sign
+                    && w.node_id == p.node_id
+            );
         }
         assert_eq!(c.robot.wheel_distance_m, preset.wheel_distance_m);
         assert_eq!(c.policy.model, PathBuf::from("/etc/omnidrive/model.odm"));
-        assert_eq!(c.model_prev_path(), PathBuf::from("/etc/omnidrive/model.odm.prev"));
+        assert_eq!(
+            c.model_prev_path(),
+            PathBuf::from("/etc/omnidrive/model.odm.prev")
+        );
         assert_eq!((c.frames.width, c.frames.height), (224, 224));
         assert_eq!(c.frames.source, FrameSourceKind::Socket);
         assert_eq!(c.status.period_ms, 100);
@@ -383,31 +504,75 @@ mod tests {
 
     #[test]
     fn each_bad_value_names_its_field() {
-        assert_eq!(invalid_field(&with("interface = \"vcan0\"", "interface = \"\"")), "can.interface");
-        assert_eq!(invalid_field(&with("control_period_ms = 10", "control_period_ms = 0")), "clock.control_period_ms");
-        assert_eq!(invalid_field(&with("wheel_radius_m = 0.03", "wheel_radius_m = -0.03")), "robot");
+        assert_eq!(
+            invalid_field(&with("interface = \"vcan0\"", "interface = \"\"")),
+            "can.interface"
+        );
+        assert_eq!(
+            invalid_field(&with("control_period_ms = 10", "control_period_ms = 0")),
+            "clock.control_period_ms"
+        );
+        assert_eq!(
+            invalid_field(&with("wheel_radius_m = 0.03", "wheel_radius_m = -0.03")),
+            "robot"
+        );
         assert_eq!(invalid_field(&with("node_id = 2", "node_id = 1")), "robot");
-        assert_eq!(invalid_field(&with("max_speed_mps = 0.25", "max_speed_mps = 0.0")), "motion");
-        assert_eq!(invalid_field(&with("deadman_ms = 300", "deadman_ms = 0")), "supervisor.deadman_ms");
-        assert_eq!(invalid_field(&with("velocity_mps = 0.2", "velocity_mps = 0.5")), "policy.velocity_mps");
-        assert_eq!(invalid_field(&with("width = 224", "width = 0")), "frames.width");
-        assert_eq!(invalid_field(&with("source = \"socket\"", "source = \"v4l2\"")), "frames.source");
-        let no_dir = with("source = \"socket\"", "source = \"replay\"").replacen("replay_dir = \"recording\"\n", "", 1);
+        assert_eq!(
+            invalid_field(&with("max_speed_mps = 0.25", "max_speed_mps = 0.0")),
+            "motion"
+        );
+        assert_eq!(
+            invalid_field(&with("deadman_ms = 150", "deadman_ms = 0")),
+            "supervisor.deadman_ms"
+        );
+        assert_eq!(
+            invalid_field(&with("arming_timeout_ms = 2000", "arming_timeout_ms = 150")),
+            "supervisor"
+        );
+        assert_eq!(
+            invalid_field(&with("velocity_mps = 0.2", "velocity_mps = 0.5")),
+            "policy.velocity_mps"
+        );
+        assert_eq!(
+            invalid_field(&with("width = 224", "width = 0")),
+            "frames.width"
+        );
+        assert_eq!(
+            invalid_field(&with("source = \"socket\"", "source = \"v4l2\"")),
+            "frames.source"
+        );
+        let no_dir = with("source = \"socket\"", "source = \"replay\"").replacen(
+            "replay_dir = \"recording\"\n",
+            "",
+            1,
+        );
         assert_eq!(invalid_field(&no_dir), "frames.replay_dir");
-        assert_eq!(invalid_field(&with("\nperiod_ms = 100", "\nperiod_ms = 0")), "status.period_ms");
+        assert_eq!(
+            invalid_field(&with("\nperiod_ms = 100", "\nperiod_ms = 0")),
+            "status.period_ms"
+        );
     }
 
     #[test]
     fn syntax_unknown_and_missing_keys_are_parse_errors_with_the_key() {
         let err = parse(&with("[can]", "[can]\nbogus = 1")).unwrap_err();
-        assert!(matches!(err, ConfigError::Parse { .. }) && err.to_string().contains("bogus"), "{err}");
+        assert!(
+            matches!(err, ConfigError::Parse { .. }) && err.to_string().contains("bogus"),
+            "{err}"
+        );
         let err = parse(&with("interface = \"vcan0\"", "")).unwrap_err();
         assert!(err.to_string().contains("interface"), "{err}");
         let err = parse("[can\n").unwrap_err();
         assert!(matches!(err, ConfigError::Parse { .. }), "{err}");
         let err = parse(&with("mode = \"lockstep\"", "mode = \"sometimes\"")).unwrap_err();
-        assert!(err.to_string().contains("sometimes") || err.to_string().contains("variant"), "{err}");
+        assert!(
+            err.to_string().contains("sometimes") || err.to_string().contains("variant"),
+            "{err}"
+        );
         let err = Config::load(Path::new("/nonexistent/omnidrive.toml")).unwrap_err();
-        assert!(matches!(err, ConfigError::Read { .. }) && err.to_string().contains("/nonexistent"), "{err}");
+        assert!(
+            matches!(err, ConfigError::Read { .. }) && err.to_string().contains("/nonexistent"),
+            "{err}"
+        );
     }
 }

@@ -96,13 +96,17 @@ pub enum HeaderError {
         got: usize,
     },
     /// Not a frame message at all (wrong peer, or the stream lost sync).
-    #[error("bad frame magic {found:02x?} (expected \"ODFM\"): the peer is not an omnidrive frame producer or the stream lost sync")]
+    #[error(
+        "bad frame magic {found:02x?} (expected \"ODFM\"): the peer is not an omnidrive frame producer or the stream lost sync"
+    )]
     BadMagic {
         /// The four bytes found.
         found: [u8; 4],
     },
     /// A header version this firmware does not read.
-    #[error("frame header version {found} not supported (this firmware reads version {VERSION}): update the simulator or the firmware so they match")]
+    #[error(
+        "frame header version {found} not supported (this firmware reads version {VERSION}): update the simulator or the firmware so they match"
+    )]
     UnsupportedVersion {
         /// Version found.
         found: u16,
@@ -147,7 +151,13 @@ pub enum HeaderError {
 impl FrameHeader {
     /// An RGB8 header.
     pub const fn rgb8(width: u16, height: u16, sequence: u64, timestamp_us: u64) -> Self {
-        Self { width, height, pixel_format: PixelFormat::Rgb8, sequence, timestamp_us }
+        Self {
+            width,
+            height,
+            pixel_format: PixelFormat::Rgb8,
+            sequence,
+            timestamp_us,
+        }
     }
 
     /// Bytes of payload that follow this header.
@@ -205,17 +215,29 @@ pub fn decode(bytes: &[u8]) -> Result<FrameHeader, HeaderError> {
     let payload_len = u32_at(b, 8);
     let width = u16_at(b, 12);
     let height = u16_at(b, 14);
-    let pixel_format = PixelFormat::from_code(b[16]).ok_or(HeaderError::UnknownPixelFormat { found: b[16] })?;
+    let pixel_format =
+        PixelFormat::from_code(b[16]).ok_or(HeaderError::UnknownPixelFormat { found: b[16] })?;
     if b[17..24].iter().any(|&x| x != 0) {
         return Err(HeaderError::ReservedNotZero);
     }
     if width == 0 || height == 0 || width > MAX_SIDE || height > MAX_SIDE {
         return Err(HeaderError::BadSize { width, height });
     }
-    let header = FrameHeader { width, height, pixel_format, sequence: u64_at(b, 24), timestamp_us: u64_at(b, 32) };
+    let header = FrameHeader {
+        width,
+        height,
+        pixel_format,
+        sequence: u64_at(b, 24),
+        timestamp_us: u64_at(b, 32),
+    };
     let expected = header.payload_len() as u32;
     if payload_len != expected {
-        return Err(HeaderError::PayloadMismatch { found: payload_len, expected, width, height });
+        return Err(HeaderError::PayloadMismatch {
+            found: payload_len,
+            expected,
+            width,
+            height,
+        });
     }
     Ok(header)
 }
@@ -232,7 +254,10 @@ mod tests {
         assert_eq!(&b[4..8], &[1, 0, 40, 0]);
         assert_eq!(u32_at(&b, 8), 0x0102 * 0x0304 * 3);
         assert_eq!(&b[12..17], &[0x02, 0x01, 0x04, 0x03, 1]);
-        assert_eq!(&b[24..32], &[0x88, 0x77, 0x66, 0x55, 0x44, 0x33, 0x22, 0x11]);
+        assert_eq!(
+            &b[24..32],
+            &[0x88, 0x77, 0x66, 0x55, 0x44, 0x33, 0x22, 0x11]
+        );
         assert_eq!(b[32], 0x99);
     }
 
@@ -245,20 +270,32 @@ mod tests {
         assert!(matches!(decode(&b), Err(HeaderError::BadMagic { .. })));
         let mut b = good;
         b[4] = 2;
-        assert_eq!(decode(&b), Err(HeaderError::UnsupportedVersion { found: 2 }));
+        assert_eq!(
+            decode(&b),
+            Err(HeaderError::UnsupportedVersion { found: 2 })
+        );
         let mut b = good;
         b[6] = 41;
         assert_eq!(decode(&b), Err(HeaderError::BadHeaderLen { found: 41 }));
         let mut b = good;
         b[16] = 9;
-        assert_eq!(decode(&b), Err(HeaderError::UnknownPixelFormat { found: 9 }));
+        assert_eq!(
+            decode(&b),
+            Err(HeaderError::UnknownPixelFormat { found: 9 })
+        );
         let mut b = good;
         b[20] = 1;
         assert_eq!(decode(&b), Err(HeaderError::ReservedNotZero));
         let mut b = good;
         b[12] = 0;
         b[13] = 0;
-        assert_eq!(decode(&b), Err(HeaderError::BadSize { width: 0, height: 2 }));
+        assert_eq!(
+            decode(&b),
+            Err(HeaderError::BadSize {
+                width: 0,
+                height: 2
+            })
+        );
         let mut b = good;
         b[12..14].copy_from_slice(&(MAX_SIDE + 1).to_le_bytes());
         assert!(matches!(decode(&b), Err(HeaderError::BadSize { .. })));
@@ -266,7 +303,12 @@ mod tests {
         b[8] = 25;
         assert_eq!(
             decode(&b),
-            Err(HeaderError::PayloadMismatch { found: 25, expected: 24, width: 4, height: 2 })
+            Err(HeaderError::PayloadMismatch {
+                found: 25,
+                expected: 24,
+                width: 4,
+                height: 2
+            })
         );
         assert!(decode(&good).is_ok());
     }

@@ -10,11 +10,19 @@
 //!   directory, in-process slot;
 //! * [`transport`] — [`Transport`](transport::Transport): SocketCAN and an in-process bus;
 //! * [`clock`] — monotonic time or lockstep virtual time;
-//! * [`config`] — the TOML configuration, validated at start-up.
+//! * [`config`] — the TOML configuration, validated at start-up;
+//! * [`model`] — blob verification, A/B slots, the model [`Policy`](omnidrive_runtime::control::Policy);
+//! * [`runner`] — the main loop around [`ControlLoop`](omnidrive_runtime::control::ControlLoop);
+//! * [`shutdown`] — SIGTERM/SIGINT → zero setpoints, axes IDLE, exit 0;
+//! * [`app`] — start-up from a [`Config`](config::Config).
 #![warn(missing_docs)]
 
+pub mod app;
 pub mod clock;
 pub mod config;
 pub mod frame_header;
 pub mod frame_source;
+pub mod model;
+pub mod runner;
+pub mod shutdown;
 pub mod transport;

@@ -49,7 +49,9 @@ pub enum FrameSourceError {
     #[error("bad frame header from the producer: {0}")]
     Header(#[from] HeaderError),
     /// A frame is larger than the buffer sized from the config at start-up.
-    #[error("frame {width}x{height} does not fit the {max_width}x{max_height} buffer set by [frames] max_width/max_height in the config")]
+    #[error(
+        "frame {width}x{height} does not fit the {max_width}x{max_height} buffer set by [frames] max_width/max_height in the config"
+    )]
     TooLarge {
         /// Width.
         width: u16,
@@ -61,7 +63,9 @@ pub enum FrameSourceError {
         max_height: u16,
     },
     /// A frame's sequence number did not increase.
-    #[error("frame sequence went from {previous} to {got}: the producer restarted or reordered frames")]
+    #[error(
+        "frame sequence went from {previous} to {got}: the producer restarted or reordered frames"
+    )]
     SequenceNotIncreasing {
         /// Last accepted sequence.
         previous: u64,
@@ -90,6 +94,12 @@ pub trait FrameSource {
     fn poll(&mut self, now_us: u64) -> Result<Option<FrameView<'_>>, FrameSourceError>;
 }
 
+impl<S: FrameSource + ?Sized> FrameSource for Box<S> {
+    fn poll(&mut self, now_us: u64) -> Result<Option<FrameView<'_>>, FrameSourceError> {
+        (**self).poll(now_us)
+    }
+}
+
 /// A source that never produces a frame (teleop-only robots, bus-only tests).
 #[derive(Debug, Default, Clone, Copy)]
 pub struct NoFrames;
@@ -108,12 +118,20 @@ pub(crate) fn admit(
     last_sequence: Option<u64>,
 ) -> Result<(), FrameSourceError> {
     if meta.width > max_width || meta.height > max_height {
-        return Err(FrameSourceError::TooLarge { width: meta.width, height: meta.height, max_width, max_height });
+        return Err(FrameSourceError::TooLarge {
+            width: meta.width,
+            height: meta.height,
+            max_width,
+            max_height,
+        });
     }
     if let Some(prev) = last_sequence
         && meta.sequence <= prev
     {
-        return Err(FrameSourceError::SequenceNotIncreasing { previous: prev, got: meta.sequence });
+        return Err(FrameSourceError::SequenceNotIncreasing {
+            previous: prev,
+            got: meta.sequence,
+        });
     }
     Ok(())
 }

@@ -59,20 +59,32 @@ pub struct ReplayFrameSource {
 }
 
 fn rec_err(path: &Path, what: impl Into<String>) -> FrameSourceError {
-    FrameSourceError::Recording { path: path.display().to_string(), what: what.into() }
+    FrameSourceError::Recording {
+        path: path.display().to_string(),
+        what: what.into(),
+    }
 }
 
 impl ReplayFrameSource {
     /// Opens and checks `dir/index.tsv`; buffers are sized for `max_width × max_height`.
-    pub fn open(dir: &Path, timing: ReplayTiming, max_width: u16, max_height: u16) -> Result<Self, FrameSourceError> {
+    pub fn open(
+        dir: &Path,
+        timing: ReplayTiming,
+        max_width: u16,
+        max_height: u16,
+    ) -> Result<Self, FrameSourceError> {
         let index = dir.join(INDEX_FILE);
-        let f = File::open(&index).map_err(|e| rec_err(&index, format!("cannot open index: {e}")))?;
+        let f =
+            File::open(&index).map_err(|e| rec_err(&index, format!("cannot open index: {e}")))?;
         let mut entries: Vec<Entry> = Vec::new();
         for (n, line) in BufReader::new(f).lines().enumerate() {
             let line = line.map_err(|e| rec_err(&index, format!("line {}: {e}", n + 1)))?;
             if n == 0 {
                 if line.trim() != INDEX_MAGIC {
-                    return Err(rec_err(&index, format!("first line must be {INDEX_MAGIC:?}, found {line:?}")));
+                    return Err(rec_err(
+                        &index,
+                        format!("first line must be {INDEX_MAGIC:?}, found {line:?}"),
+                    ));
                 }
                 continue;
             }
@@ -80,29 +92,62 @@ impl ReplayFrameSource {
                 continue;
             }
             let mut it = line.split('\t');
-            let (Some(seq), Some(ts), Some(file), None) = (it.next(), it.next(), it.next(), it.next()) else {
-                return Err(rec_err(&index, format!("line {}: expected sequence<TAB>timestamp_us<TAB>file", n + 1)));
+            let (Some(seq), Some(ts), Some(file), None) =
+                (it.next(), it.next(), it.next(), it.next())
+            else {
+                return Err(rec_err(
+                    &index,
+                    format!(
+                        "line {}: expected sequence<TAB>timestamp_us<TAB>file",
+                        n + 1
+                    ),
+                ));
             };
-            let sequence: u64 =
-                seq.parse().map_err(|_| rec_err(&index, format!("line {}: bad sequence {seq:?}", n + 1)))?;
-            let timestamp_us: u64 =
-                ts.parse().map_err(|_| rec_err(&index, format!("line {}: bad timestamp {ts:?}", n + 1)))?;
+            let sequence: u64 = seq
+                .parse()
+                .map_err(|_| rec_err(&index, format!("line {}: bad sequence {seq:?}", n + 1)))?;
+            let timestamp_us: u64 = ts
+                .parse()
+                .map_err(|_| rec_err(&index, format!("line {}: bad timestamp {ts:?}", n + 1)))?;
             if file.contains('/') || file.contains("..") {
-                return Err(rec_err(&index, format!("line {}: file name {file:?} must be inside the recording", n + 1)));
+                return Err(rec_err(
+                    &index,
+                    format!(
+                        "line {}: file name {file:?} must be inside the recording",
+                        n + 1
+                    ),
+                ));
             }
             if let Some(prev) = entries.last() {
                 if sequence <= prev.sequence {
-                    return Err(rec_err(&index, format!("line {}: sequence {sequence} not above {}", n + 1, prev.sequence)));
+                    return Err(rec_err(
+                        &index,
+                        format!(
+                            "line {}: sequence {sequence} not above {}",
+                            n + 1,
+                            prev.sequence
+                        ),
+                    ));
                 }
                 if timestamp_us < prev.timestamp_us {
-                    return Err(rec_err(&index, format!("line {}: timestamp {timestamp_us} goes backwards", n + 1)));
+                    return Err(rec_err(
+                        &index,
+                        format!("line {}: timestamp {timestamp_us} goes backwards", n + 1),
+                    ));
                 }
             }
             let path = dir.join(file);
             if !path.is_file() {
-                return Err(rec_err(&path, format!("listed on index line {} but missing", n + 1)));
+                return Err(rec_err(
+                    &path,
+                    format!("listed on index line {} but missing", n + 1),
+                ));
             }
-            entries.push(Entry { sequence, timestamp_us, path });
+            entries.push(Entry {
+                sequence,
+                timestamp_us,
+                path,
+            });
         }
         Ok(Self {
             entries,
@@ -152,12 +197,19 @@ impl ReplayFrameSource {
 
 impl FrameSource for ReplayFrameSource {
     fn poll(&mut self, now_us: u64) -> Result<Option<FrameView<'_>>, FrameSourceError> {
-        let Some(i) = self.due(now_us) else { return Ok(None) };
+        let Some(i) = self.due(now_us) else {
+            return Ok(None);
+        };
         let entry = &self.entries[i];
         let mut f = File::open(&entry.path)?;
         f.read_exact(&mut self.buf[..HEADER_LEN])?;
         let h = frame_header::decode(&self.buf[..HEADER_LEN])?;
-        let meta = FrameMeta { width: h.width, height: h.height, sequence: h.sequence, timestamp_us: h.timestamp_us };
+        let meta = FrameMeta {
+            width: h.width,
+            height: h.height,
+            sequence: h.sequence,
+            timestamp_us: h.timestamp_us,
+        };
         admit(&meta, self.max_width, self.max_height, self.last_sequence)?;
         if meta.sequence != entry.sequence || meta.timestamp_us != entry.timestamp_us {
             return Err(rec_err(
@@ -171,7 +223,10 @@ impl FrameSource for ReplayFrameSource {
         let n = h.payload_len();
         f.read_exact(&mut self.buf[HEADER_LEN..HEADER_LEN + n])?;
         self.last_sequence = Some(meta.sequence);
-        Ok(Some(FrameView { meta, rgb: &self.buf[HEADER_LEN..HEADER_LEN + n] }))
+        Ok(Some(FrameView {
+            meta,
+            rgb: &self.buf[HEADER_LEN..HEADER_LEN + n],
+        }))
     }
 }
 
@@ -189,7 +244,11 @@ impl RecordingWriter {
         std::fs::create_dir_all(dir)?;
         let mut index = File::create(dir.join(INDEX_FILE))?;
         writeln!(index, "{INDEX_MAGIC}")?;
-        Ok(Self { dir: dir.to_path_buf(), index, last_sequence: None })
+        Ok(Self {
+            dir: dir.to_path_buf(),
+            index,
+            last_sequence: None,
+        })
     }
 
     /// Appends one RGB8 frame. `rgb.len()` must be `width * height * 3` and sequences
@@ -199,17 +258,28 @@ impl RecordingWriter {
         if rgb.len() != header.payload_len() {
             return Err(Error::new(
                 ErrorKind::InvalidInput,
-                format!("payload {} bytes, header implies {}", rgb.len(), header.payload_len()),
+                format!(
+                    "payload {} bytes, header implies {}",
+                    rgb.len(),
+                    header.payload_len()
+                ),
             ));
         }
         if self.last_sequence.is_some_and(|p| header.sequence <= p) {
-            return Err(Error::new(ErrorKind::InvalidInput, "frame sequence must increase"));
+            return Err(Error::new(
+                ErrorKind::InvalidInput,
+                "frame sequence must increase",
+            ));
         }
         let name = format!("frame{:06}.odf", header.sequence);
         let mut f = File::create(self.dir.join(&name))?;
         f.write_all(&header.encode())?;
         f.write_all(rgb)?;
-        writeln!(self.index, "{}\t{}\t{}", header.sequence, header.timestamp_us, name)?;
+        writeln!(
+            self.index,
+            "{}\t{}\t{}",
+            header.sequence, header.timestamp_us, name
+        )?;
         self.last_sequence = Some(header.sequence);
         Ok(())
     }
@@ -220,7 +290,8 @@ mod tests {
     use super::*;
 
     fn tmpdir(tag: &str) -> PathBuf {
-        let d = std::env::temp_dir().join(format!("omnidrive-fw-rec-{}-{}", tag, std::process::id()));
+        let d =
+            std::env::temp_dir().join(format!("omnidrive-fw-rec-{}-{}", tag, std::process::id()));
         let _ = std::fs::remove_dir_all(&d);
         d
     }
@@ -250,8 +321,10 @@ mod tests {
     fn relative_timing_starts_at_first_poll() {
         let d = tmpdir("rel");
         let mut w = RecordingWriter::create(&d).unwrap();
-        w.write(&FrameHeader::rgb8(1, 1, 10, 1_000_000), &[1, 2, 3]).unwrap();
-        w.write(&FrameHeader::rgb8(1, 1, 11, 1_050_000), &[4, 5, 6]).unwrap();
+        w.write(&FrameHeader::rgb8(1, 1, 10, 1_000_000), &[1, 2, 3])
+            .unwrap();
+        w.write(&FrameHeader::rgb8(1, 1, 11, 1_050_000), &[4, 5, 6])
+            .unwrap();
         drop(w);
         let mut r = ReplayFrameSource::open(&d, ReplayTiming::Relative, 1, 1).unwrap();
         assert_eq!(r.poll(7).unwrap().unwrap().meta.sequence, 10);
@@ -268,14 +341,26 @@ mod tests {
         std::fs::write(d.join(INDEX_FILE), "hello\n").unwrap();
         let err = ReplayFrameSource::open(&d, ReplayTiming::Absolute, 4, 4).unwrap_err();
         assert!(err.to_string().contains("first line"), "{err}");
-        std::fs::write(d.join(INDEX_FILE), format!("{INDEX_MAGIC}\n1\t5\tmissing.odf\n")).unwrap();
+        std::fs::write(
+            d.join(INDEX_FILE),
+            format!("{INDEX_MAGIC}\n1\t5\tmissing.odf\n"),
+        )
+        .unwrap();
         let err = ReplayFrameSource::open(&d, ReplayTiming::Absolute, 4, 4).unwrap_err();
         assert!(err.to_string().contains("missing"), "{err}");
         std::fs::write(d.join("a.odf"), FrameHeader::rgb8(1, 1, 2, 5).encode()).unwrap();
-        std::fs::write(d.join(INDEX_FILE), format!("{INDEX_MAGIC}\n2\t5\ta.odf\n1\t6\ta.odf\n")).unwrap();
+        std::fs::write(
+            d.join(INDEX_FILE),
+            format!("{INDEX_MAGIC}\n2\t5\ta.odf\n1\t6\ta.odf\n"),
+        )
+        .unwrap();
         let err = ReplayFrameSource::open(&d, ReplayTiming::Absolute, 4, 4).unwrap_err();
         assert!(err.to_string().contains("not above"), "{err}");
-        std::fs::write(d.join(INDEX_FILE), format!("{INDEX_MAGIC}\n2\t5\t../a.odf\n")).unwrap();
+        std::fs::write(
+            d.join(INDEX_FILE),
+            format!("{INDEX_MAGIC}\n2\t5\t../a.odf\n"),
+        )
+        .unwrap();
         assert!(ReplayFrameSource::open(&d, ReplayTiming::Absolute, 4, 4).is_err());
         // Truncated payload is an error at poll time, not a panic.
         std::fs::write(d.join(INDEX_FILE), format!("{INDEX_MAGIC}\n2\t5\ta.odf\n")).unwrap();

@@ -36,10 +36,24 @@ pub struct SharedFrameSource {
 /// A connected publisher/source pair with buffers for `max_width × max_height` RGB8.
 pub fn shared_frames(max_width: u16, max_height: u16) -> (FramePublisher, SharedFrameSource) {
     let cap = max_width as usize * max_height as usize * 3;
-    let slot = Arc::new(Mutex::new(Slot { buf: vec![0; cap], meta: None, fresh: false }));
+    let slot = Arc::new(Mutex::new(Slot {
+        buf: vec![0; cap],
+        meta: None,
+        fresh: false,
+    }));
     (
-        FramePublisher { slot: slot.clone(), max_width, max_height },
-        SharedFrameSource { slot, local: vec![0; cap], max_width, max_height, last_sequence: None },
+        FramePublisher {
+            slot: slot.clone(),
+            max_width,
+            max_height,
+        },
+        SharedFrameSource {
+            slot,
+            local: vec![0; cap],
+            max_width,
+            max_height,
+            last_sequence: None,
+        },
     )
 }
 
@@ -51,7 +65,12 @@ impl FramePublisher {
         if rgb.len() != n {
             return Err(FrameSourceError::Recording {
                 path: "<in-process>".into(),
-                what: format!("published {} bytes for a {}x{} RGB8 frame ({n} expected)", rgb.len(), meta.width, meta.height),
+                what: format!(
+                    "published {} bytes for a {}x{} RGB8 frame ({n} expected)",
+                    rgb.len(),
+                    meta.width,
+                    meta.height
+                ),
             });
         }
         // A poisoned lock only means a panicking thread held it; the data is plain bytes.
@@ -79,7 +98,10 @@ impl FrameSource for SharedFrameSource {
         admit(&meta, self.max_width, self.max_height, self.last_sequence)?;
         self.last_sequence = Some(meta.sequence);
         let n = meta.width as usize * meta.height as usize * 3;
-        Ok(Some(FrameView { meta, rgb: &self.local[..n] }))
+        Ok(Some(FrameView {
+            meta,
+            rgb: &self.local[..n],
+        }))
     }
 }
 
@@ -91,7 +113,12 @@ mod tests {
     fn newest_frame_wins_and_is_delivered_once() {
         let (tx, mut rx) = shared_frames(4, 4);
         assert!(rx.poll(0).unwrap().is_none());
-        let m = |seq| FrameMeta { width: 2, height: 1, sequence: seq, timestamp_us: seq * 10 };
+        let m = |seq| FrameMeta {
+            width: 2,
+            height: 1,
+            sequence: seq,
+            timestamp_us: seq * 10,
+        };
         tx.publish(m(1), &[1; 6]).unwrap();
         tx.publish(m(2), &[2; 6]).unwrap();
         let v = rx.poll(0).unwrap().unwrap();
@@ -99,10 +126,24 @@ mod tests {
         assert!(rx.poll(0).unwrap().is_none());
         assert!(tx.publish(m(3), &[0; 5]).is_err());
         assert!(matches!(
-            tx.publish(FrameMeta { width: 5, height: 1, sequence: 4, timestamp_us: 0 }, &[0; 15]),
+            tx.publish(
+                FrameMeta {
+                    width: 5,
+                    height: 1,
+                    sequence: 4,
+                    timestamp_us: 0
+                },
+                &[0; 15]
+            ),
             Err(FrameSourceError::TooLarge { .. })
         ));
         tx.publish(m(1), &[1; 6]).unwrap();
-        assert!(matches!(rx.poll(0), Err(FrameSourceError::SequenceNotIncreasing { previous: 2, got: 1 })));
+        assert!(matches!(
+            rx.poll(0),
+            Err(FrameSourceError::SequenceNotIncreasing {
+                previous: 2,
+                got: 1
+            })
+        ));
     }
 }

@@ -132,7 +132,9 @@ impl SocketFrameSource {
     fn read_some(&mut self, once: bool) -> Result<(), FrameSourceError> {
         let mut frames = 0;
         loop {
-            let Some(stream) = self.stream.as_mut() else { return Ok(()) };
+            let Some(stream) = self.stream.as_mut() else {
+                return Ok(());
+            };
             let res = match self.current {
                 None => stream.read(&mut self.header[self.header_filled..]),
                 Some(meta) => {
@@ -176,7 +178,9 @@ impl SocketFrameSource {
                         if self.filled == meta.width as usize * meta.height as usize * 3 {
                             self.current = None;
                             self.filled = 0;
-                            if let Err(e) = admit(&meta, self.max_width, self.max_height, self.last_sequence) {
+                            if let Err(e) =
+                                admit(&meta, self.max_width, self.max_height, self.last_sequence)
+                            {
                                 return Err(e);
                             }
                             self.last_sequence = Some(meta.sequence);
@@ -191,7 +195,9 @@ impl SocketFrameSource {
                         }
                     }
                 },
-                Err(e) if e.kind() == ErrorKind::WouldBlock || e.kind() == ErrorKind::TimedOut => return Ok(()),
+                Err(e) if e.kind() == ErrorKind::WouldBlock || e.kind() == ErrorKind::TimedOut => {
+                    return Ok(());
+                }
                 Err(e) if e.kind() == ErrorKind::Interrupted => {}
                 Err(e) => {
                     self.drop_connection();
@@ -237,7 +243,10 @@ impl FrameSource for SocketFrameSource {
         match self.ready_meta {
             Some(meta) => {
                 let n = meta.width as usize * meta.height as usize * 3;
-                Ok(Some(FrameView { meta, rgb: &self.ready[..n] }))
+                Ok(Some(FrameView {
+                    meta,
+                    rgb: &self.ready[..n],
+                }))
             }
             None => Ok(None),
         }
@@ -280,7 +289,15 @@ mod tests {
         assert!(src.poll(0).unwrap().is_none());
         client.write_all(&f1[45..]).unwrap();
         let v = src.poll(0).unwrap().expect("frame 1");
-        assert_eq!((v.meta.width, v.meta.height, v.meta.sequence, v.meta.timestamp_us), (4, 2, 1, 50_000));
+        assert_eq!(
+            (
+                v.meta.width,
+                v.meta.height,
+                v.meta.sequence,
+                v.meta.timestamp_us
+            ),
+            (4, 2, 1, 50_000)
+        );
         assert_eq!(v.rgb.len(), 24);
         assert!(v.rgb.iter().all(|&b| b == 10));
         assert!(src.poll(0).unwrap().is_none(), "a frame is handed out once");
@@ -325,7 +342,10 @@ mod tests {
                 Ok(_) => std::thread::sleep(Duration::from_millis(1)),
             }
         }
-        assert!(matches!(err, Some(FrameSourceError::TooLarge { width: 9, .. })), "{err:?}");
+        assert!(
+            matches!(err, Some(FrameSourceError::TooLarge { width: 9, .. })),
+            "{err:?}"
+        );
         drop(bad);
         drop(big);
         let mut good = UnixStream::connect(&p).unwrap();
@@ -354,7 +374,13 @@ mod tests {
             }
         }
         assert!(
-            matches!(err, Some(FrameSourceError::SequenceNotIncreasing { previous: 5, got: 5 })),
+            matches!(
+                err,
+                Some(FrameSourceError::SequenceNotIncreasing {
+                    previous: 5,
+                    got: 5
+                })
+            ),
             "{err:?}"
         );
     }

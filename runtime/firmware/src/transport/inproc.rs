@@ -5,7 +5,7 @@
 //! counts it, as a kernel socket buffer would.
 //!
 //! Fault injection for tests: [`InProcessBus::inject_bus_error`] delivers an error event
-//! to every endpoint, [`InProcessBus::set_tx_fault`] makes every `send` fail with
+//! to every endpoint, [`BusEndpoint::set_tx_fault`] makes an endpoint's `send` fail with
 //! `ENOBUFS` as a saturated SocketCAN queue does.
 
 use std::collections::VecDeque;
@@ -20,13 +20,13 @@ use super::{BusError, RxEvent, Transport, TransportError};
 struct Queue {
     events: VecDeque<RxEvent>,
     dropped: u64,
+    tx_fault: bool,
 }
 
 #[derive(Debug)]
 struct State {
     queues: Vec<Queue>,
     capacity: usize,
-    tx_fault: bool,
     sent: u64,
 }
 
@@ -59,7 +59,11 @@ impl InProcessBus {
     pub fn new(capacity: usize) -> Self {
         Self {
             shared: Arc::new(Shared {
-                state: Mutex::new(State { queues: Vec::new(), capacity: capacity.max(1), tx_fault: false, sent: 0 }),
+                state: Mutex::new(State {
+                    queues: Vec::new(),
+                    capacity: capacity.max(1),
+                    sent: 0,
+                }),
                 wake: Condvar::new(),
             }),
         }
@@ -69,8 +73,15 @@ impl InProcessBus {
     pub fn endpoint(&self) -> BusEndpoint {
         let mut st = lock(&self.shared);
         let cap = st.capacity;
-        st.queues.push(Queue { events: VecDeque::with_capacity(cap), dropped: 0 });
-        BusEndpoint { shared: self.shared.clone(), index: st.queues.len() - 1 }
+        st.queues.push(Queue {
+            events: VecDeque::with_capacity(cap),
+            dropped: 0,
+            tx_fault: false,
+        });
+        BusEndpoint {
+            shared: self.shared.clone(),
+            index: st.queues.len() - 1,
+        }
     }
 
     /// Delivers a bus error (e.g. bus-off) to every endpoint.
@@ -88,11 +99,6 @@ impl InProcessBus {
         self.shared.wake.notify_all();
     }
 
-    /// While `on`, every `send` fails with [`TransportError::TxQueueFull`].
-    pub fn set_tx_fault(&self, on: bool) {
-        lock(&self.shared).tx_fault = on;
-    }
-
     /// Frames successfully sent on the bus so far.
     pub fn frames_sent(&self) -> u64 {
         lock(&self.shared).sent
@@ -100,6 +106,12 @@ impl InProcessBus {
 }
 
 impl BusEndpoint {
+    /// While `on`, every `send` from this endpoint fails with
+    /// [`TransportError::TxQueueFull`] (a saturated SocketCAN queue, `ENOBUFS`).
+    pub fn set_tx_fault(&self, on: bool) {
+        lock(&self.shared).queues[self.index].tx_fault = on;
+    }
+
     /// Received events this endpoint dropped because its queue was full.
     pub fn dropped(&self) -> u64 {
         lock(&self.shared).queues[self.index].dropped
@@ -130,13 +142,18 @@ impl Transport for BusEndpoint {
             if now >= deadline {
                 return Ok(None);
             }
-            st = self.shared.wake.wait_timeout(st, deadline - now).map(|(g, _)| g).unwrap_or_else(|p| p.into_inner().0);
+            st = self
+                .shared
+                .wake
+                .wait_timeout(st, deadline - now)
+                .map(|(g, _)| g)
+                .unwrap_or_else(|p| p.into_inner().0);
         }
     }
 
     fn send(&mut self, frame: &CanFrame) -> Result<(), TransportError> {
         let mut st = lock(&self.shared);
-        if st.tx_fault {
+        if st.queues[self.index].tx_fault {
             return Err(TransportError::TxQueueFull);
         }
         let cap = st.capacity;
@@ -174,19 +191,36 @@ mod tests {
         let mut c = bus.endpoint();
         a.send(&frame(0x10, 1)).unwrap();
         assert_eq!(a.recv(Duration::ZERO).unwrap(), None, "no echo");
-        assert_eq!(b.recv(Duration::ZERO).unwrap(), Some(RxEvent::Frame(frame(0x10, 1))));
-        assert_eq!(c.recv(Duration::ZERO).unwrap(), Some(RxEvent::Frame(frame(0x10, 1))));
+        assert_eq!(
+            b.recv(Duration::ZERO).unwrap(),
+            Some(RxEvent::Frame(frame(0x10, 1)))
+        );
+        assert_eq!(
+            c.recv(Duration::ZERO).unwrap(),
+            Some(RxEvent::Frame(frame(0x10, 1)))
+        );
         for i in 0..3 {
             a.send(&frame(0x11, i)).unwrap();
         }
         assert_eq!(b.pending(), 2);
         assert_eq!(b.dropped(), 1);
-        bus.set_tx_fault(true);
-        assert!(matches!(a.send(&frame(1, 1)), Err(TransportError::TxQueueFull)));
-        bus.set_tx_fault(false);
+        a.set_tx_fault(true);
+        assert!(matches!(
+            a.send(&frame(1, 1)),
+            Err(TransportError::TxQueueFull)
+        ));
+        b.send(&frame(2, 2)).unwrap();
+        a.set_tx_fault(false);
+        assert_eq!(
+            a.recv(Duration::ZERO).unwrap(),
+            Some(RxEvent::Frame(frame(2, 2)))
+        );
         bus.inject_bus_error(BusError::BusOff);
-        assert_eq!(a.recv(Duration::ZERO).unwrap(), Some(RxEvent::BusError(BusError::BusOff)));
-        assert_eq!(bus.frames_sent(), 4);
+        assert_eq!(
+            a.recv(Duration::ZERO).unwrap(),
+            Some(RxEvent::BusError(BusError::BusOff))
+        );
+        assert_eq!(bus.frames_sent(), 5);
     }
 
     #[test]

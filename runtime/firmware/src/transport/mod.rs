@@ -4,9 +4,11 @@
 //!
 //! * [`socketcan::SocketCanTransport`] — Linux SocketCAN (`vcan0`, `can0`);
 //! * [`inproc::InProcessBus`] — a broadcast bus inside one process (demo, tests), with
-//!   bounded queues and optional fault injection.
+//!   bounded queues and optional fault injection;
+//! * [`log::LoggingTransport`] — wraps either and writes a `candump -L` log.
 
 pub mod inproc;
+pub mod log;
 pub mod socketcan;
 
 use std::time::Duration;
@@ -60,7 +62,9 @@ pub enum TransportError {
         reason: String,
     },
     /// The kernel has no SocketCAN.
-    #[error("AF_CAN not supported by this kernel: run inside tests/vm/run-in-vm (or load the can, can-raw and vcan modules)")]
+    #[error(
+        "AF_CAN not supported by this kernel: run inside tests/vm/run-in-vm (or load the can, can-raw and vcan modules)"
+    )]
     NoAfCan,
     /// The other end of an in-process bus is gone.
     #[error("CAN bus closed")]

@@ -70,11 +70,18 @@ impl SocketCanTransport {
             // 0x000..=0x0FF (mask 0x700) and 0x100..=0x11F (mask 0x7E0), standard ids only
             // (the EFF flag is part of the mask and must be 0).
             let eff_rtr = libc::CAN_EFF_FLAG;
-            sock.set_filters(&[CanFilter::new(0x000, 0x700 | eff_rtr), CanFilter::new(0x100, 0x7E0 | eff_rtr)])?;
+            sock.set_filters(&[
+                CanFilter::new(0x000, 0x700 | eff_rtr),
+                CanFilter::new(0x100, 0x7E0 | eff_rtr),
+            ])?;
         }
         sock.set_error_filter(libc::CAN_ERR_MASK)?;
         sock.set_write_timeout(WRITE_TIMEOUT)?;
-        Ok(Self { iface: iface.into(), sock, current_timeout: None })
+        Ok(Self {
+            iface: iface.into(),
+            sock,
+            current_timeout: None,
+        })
     }
 
     /// The interface name.
@@ -106,10 +113,24 @@ impl Transport for SocketCanTransport {
             self.current_timeout = Some(t);
         }
         match self.sock.read_frame() {
-            Ok(socketcan::CanFrame::Data(d)) => Ok(CanFrame::new(d.id(), d.data()).map(RxEvent::Frame)),
-            Ok(socketcan::CanFrame::Remote(r)) => Ok(CanFrame::new_remote(r.id(), r.dlc()).map(RxEvent::Frame)),
-            Ok(socketcan::CanFrame::Error(e)) => Ok(Some(RxEvent::BusError(classify_error_bits(e.error_bits(), e.data())))),
-            Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut | ErrorKind::Interrupted) => Ok(None),
+            Ok(socketcan::CanFrame::Data(d)) => {
+                Ok(CanFrame::new(d.id(), d.data()).map(RxEvent::Frame))
+            }
+            Ok(socketcan::CanFrame::Remote(r)) => {
+                Ok(CanFrame::new_remote(r.id(), r.dlc()).map(RxEvent::Frame))
+            }
+            Ok(socketcan::CanFrame::Error(e)) => Ok(Some(RxEvent::BusError(classify_error_bits(
+                e.error_bits(),
+                e.data(),
+            )))),
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    ErrorKind::WouldBlock | ErrorKind::TimedOut | ErrorKind::Interrupted
+                ) =>
+            {
+                Ok(None)
+            }
             Err(e) if e.raw_os_error() == Some(libc::ENETDOWN) => Err(TransportError::Interface {
                 iface: self.iface.clone(),
                 reason: "interface went down".into(),
@@ -125,11 +146,16 @@ impl Transport for SocketCanTransport {
             socketcan::CanFrame::new(frame.id(), frame.data())
         };
         let Some(out) = out else {
-            return Err(TransportError::Io(std::io::Error::new(ErrorKind::InvalidInput, "frame not representable")));
+            return Err(TransportError::Io(std::io::Error::new(
+                ErrorKind::InvalidInput,
+                "frame not representable",
+            )));
         };
         match self.sock.write_frame(&out) {
             Ok(()) => Ok(()),
-            Err(e) if e.raw_os_error() == Some(libc::ENOBUFS) || e.kind() == ErrorKind::WouldBlock => {
+            Err(e)
+                if e.raw_os_error() == Some(libc::ENOBUFS) || e.kind() == ErrorKind::WouldBlock =>
+            {
                 Err(TransportError::TxQueueFull)
             }
             Err(e) if e.raw_os_error() == Some(libc::ENETDOWN) => Err(TransportError::Interface {
@@ -147,10 +173,22 @@ mod tests {
 
     #[test]
     fn error_classes() {
-        assert_eq!(classify_error_bits(libc::CAN_ERR_BUSOFF | libc::CAN_ERR_CRTL, &[0; 8]), BusError::BusOff);
-        assert_eq!(classify_error_bits(libc::CAN_ERR_ACK, &[0; 8]), BusError::NoAck);
-        assert_eq!(classify_error_bits(libc::CAN_ERR_CRTL, &[0, 0x10, 0, 0, 0, 0, 0, 0]), BusError::Controller(0x10));
-        assert_eq!(classify_error_bits(libc::CAN_ERR_RESTARTED, &[0; 8]), BusError::Restarted);
+        assert_eq!(
+            classify_error_bits(libc::CAN_ERR_BUSOFF | libc::CAN_ERR_CRTL, &[0; 8]),
+            BusError::BusOff
+        );
+        assert_eq!(
+            classify_error_bits(libc::CAN_ERR_ACK, &[0; 8]),
+            BusError::NoAck
+        );
+        assert_eq!(
+            classify_error_bits(libc::CAN_ERR_CRTL, &[0, 0x10, 0, 0, 0, 0, 0, 0]),
+            BusError::Controller(0x10)
+        );
+        assert_eq!(
+            classify_error_bits(libc::CAN_ERR_RESTARTED, &[0; 8]),
+            BusError::Restarted
+        );
         assert!(BusError::BusOff.is_fault() && !BusError::Restarted.is_fault());
     }
 

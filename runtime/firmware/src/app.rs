@@ -1,0 +1,160 @@
+//! Start-up: config → verified model → control loop → transport and frame source →
+//! [`Runner`]. Every step fails with a typed, actionable error; after this the loop
+//! allocates nothing.
+
+use std::path::PathBuf;
+use std::sync::atomic::AtomicBool;
+
+use omnidrive_runtime::control::{ControlError, ControlLoop};
+use thiserror::Error;
+
+use crate::config::{ClockMode, Config, FrameSourceKind};
+use crate::frame_source::replay::ReplayFrameSource;
+use crate::frame_source::socket::SocketFrameSource;
+use crate::frame_source::{FrameSource, FrameSourceError, NoFrames};
+use crate::model::{self, ModelError, ModelPolicy};
+use crate::runner::{RunStats, Runner};
+use crate::transport::inproc::InProcessBus;
+use crate::transport::log::LoggingTransport;
+use crate::transport::socketcan::SocketCanTransport;
+use crate::transport::{Transport, TransportError};
+
+/// Interface name that selects the in-process bus.
+pub const FAKE_INTERFACE: &str = "fake";
+
+/// Why the firmware could not start.
+#[derive(Debug, Error)]
+pub enum StartError {
+    /// Bad configuration.
+    #[error(transparent)]
+    Config(#[from] crate::config::ConfigError),
+    /// No usable model.
+    #[error(transparent)]
+    Model(#[from] ModelError),
+    /// The control loop refused the settings.
+    #[error("control loop: {0}")]
+    Control(ControlError),
+    /// The CAN interface could not be opened.
+    #[error(transparent)]
+    Transport(#[from] TransportError),
+    /// The frame source could not be opened.
+    #[error(transparent)]
+    Frames(#[from] FrameSourceError),
+    /// The CAN log could not be created.
+    #[error("cannot create CAN log {path}: {source}")]
+    Log {
+        /// File.
+        path: PathBuf,
+        /// Cause.
+        source: std::io::Error,
+    },
+}
+
+/// Command-line overrides of the config.
+#[derive(Debug, Clone, Default)]
+pub struct Overrides {
+    /// Replaces `can.interface`.
+    pub can: Option<String>,
+    /// Replaces `clock.mode`.
+    pub clock: Option<ClockMode>,
+    /// Writes a `candump -L` log of all traffic.
+    pub can_log: Option<PathBuf>,
+}
+
+/// Opens the configured CAN transport (`fake` = an in-process bus nobody else is on).
+pub fn open_transport(
+    iface: &str,
+    kernel_filter: bool,
+) -> Result<Box<dyn Transport + Send>, TransportError> {
+    if iface == FAKE_INTERFACE {
+        let bus = InProcessBus::new(1024);
+        return Ok(Box::new(bus.endpoint()));
+    }
+    Ok(Box::new(SocketCanTransport::open(iface, kernel_filter)?))
+}
+
+/// Opens the configured frame source.
+pub fn open_frames(cfg: &Config) -> Result<Box<dyn FrameSource>, FrameSourceError> {
+    let f = &cfg.frames;
+    let missing = |what: &str| FrameSourceError::Recording {
+        path: "<config>".into(),
+        what: what.into(),
+    };
+    Ok(match f.source {
+        FrameSourceKind::Socket => {
+            let p = f
+                .socket_path
+                .as_deref()
+                .ok_or_else(|| missing("frames.socket_path missing"))?;
+            Box::new(SocketFrameSource::bind(p, f.width, f.height)?)
+        }
+        FrameSourceKind::Replay => {
+            let d = f
+                .replay_dir
+                .as_deref()
+                .ok_or_else(|| missing("frames.replay_dir missing"))?;
+            Box::new(ReplayFrameSource::open(
+                d,
+                f.replay_timing,
+                f.width,
+                f.height,
+            )?)
+        }
+        FrameSourceKind::None | FrameSourceKind::InProcess => Box::new(NoFrames),
+        FrameSourceKind::V4l2 => return Err(missing("v4l2 is not built into this firmware")),
+    })
+}
+
+/// Runs the firmware described by `cfg` until `stop` is set (SIGTERM/SIGINT), then
+/// zeroes the wheels and idles the axes.
+pub fn run(mut cfg: Config, ov: &Overrides, stop: &AtomicBool) -> Result<RunStats, StartError> {
+    if let Some(c) = &ov.can {
+        cfg.can.interface = c.clone();
+    }
+    if let Some(m) = ov.clock {
+        cfg.clock.mode = m;
+    }
+    // Open the bus first: on a kernel without CAN that is the error to report.
+    let transport = open_transport(&cfg.can.interface, cfg.can.kernel_filter)?;
+    let transport: Box<dyn Transport + Send> = match &ov.can_log {
+        Some(p) => {
+            let f = std::fs::File::create(p).map_err(|source| StartError::Log {
+                path: p.clone(),
+                source,
+            })?;
+            Box::new(LoggingTransport::new(transport, f, &cfg.can.interface))
+        }
+        None => transport,
+    };
+    let blob = model::load_with_fallback(
+        &cfg.policy.model,
+        &cfg.model_prev_path(),
+        cfg.frames.width,
+        cfg.frames.height,
+    )?;
+    tracing::info!(
+        path = %blob.path.display(), slot = ?blob.slot, crc32 = format_args!("{:08x}", blob.info.blob_crc32),
+        arena_bytes = blob.arena_len * 4, "model verified"
+    );
+    let mut policy = ModelPolicy::new(&blob.bytes).map_err(|error| ModelError::Load {
+        path: blob.path.clone(),
+        error,
+    })?;
+    policy.set_measure_time(cfg.clock.mode == ClockMode::Monotonic);
+    let control = ControlLoop::new(policy, cfg.control_config(Some(blob.info)))
+        .map_err(StartError::Control)?;
+    let frames = open_frames(&cfg)?;
+    let mut runner = Runner::new(
+        control,
+        transport,
+        frames,
+        cfg.clock.mode,
+        cfg.clock.control_period_ms as u64 * 1000,
+        cfg.frames.width,
+        cfg.frames.height,
+    );
+    tracing::info!(iface = %cfg.can.interface, clock = ?cfg.clock.mode, "firmware running");
+    let stats = runner.run(stop);
+    tracing::info!(?stats, "firmware stopped: wheels zeroed, axes IDLE");
+    Ok(stats)
+}

@@ -1,0 +1,320 @@
+//! The firmware's main loop: the std edge around [`ControlLoop`]. It waits for CAN
+//! traffic until the next tick is due, keeps the newest camera frame in a buffer
+//! allocated at start-up, runs one control tick, and sends the tick's frames. Clocked
+//! either by the monotonic clock (`control_period_us`) or, in lockstep, by the
+//! simulator's `Fw_Time_Sync` frames (one tick per sync, at the virtual time it carries).
+//!
+//! Nothing here panics on bus trouble: receive errors, error frames (bus-off) and write
+//! errors (`ENOBUFS`) are counted and reported to the supervisor as a comms fault, which
+//! stops the wheels and latches. Nothing here allocates after [`Runner::new`].
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use omnidrive_runtime::control::{
+    CameraFrame, ControlLoop, OutFrames, Policy, TickInput, TickReport,
+};
+use omnidrive_wheel_control::protocol::firmware::{self, FwMessage};
+use omnidrive_wheel_control::protocol::{CanFrame, ids};
+use omnidrive_wheel_control::supervisor::TxError;
+
+use crate::clock::{LockstepClock, MonotonicClock};
+use crate::config::ClockMode;
+use crate::frame_source::{FrameMeta, FrameSource};
+use crate::transport::{RxEvent, Transport};
+
+/// Longest single wait on the bus, so a stop request is seen promptly.
+pub const MAX_WAIT: Duration = Duration::from_millis(5);
+
+/// Counters of the std edge (the loop and the supervisor keep their own).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct RunStats {
+    /// Control ticks run.
+    pub ticks: u64,
+    /// Frames received.
+    pub rx_frames: u64,
+    /// Receive errors (interface down, ...).
+    pub rx_errors: u64,
+    /// Error frames received.
+    pub bus_errors: u64,
+    /// Frames that could not be sent.
+    pub tx_errors: u64,
+    /// Frames sent.
+    pub tx_frames: u64,
+    /// Frame-source errors (bad headers, sequence, I/O).
+    pub frame_errors: u64,
+    /// Camera frames received.
+    pub camera_frames: u64,
+    /// Monotonic ticks that started more than one period late.
+    pub overruns: u64,
+    /// Lockstep sync frames whose tick counter skipped (lost syncs).
+    pub sync_gaps: u64,
+    /// Lockstep sync frames refused because time went backwards.
+    pub time_backwards: u64,
+}
+
+/// See the module docs.
+#[derive(Debug)]
+pub struct Runner<T, F, P: Policy> {
+    /// The control loop (public so callers can inspect state and counters).
+    pub control: ControlLoop<P>,
+    transport: T,
+    frames: F,
+    mode: ClockMode,
+    period_us: u64,
+    mono: MonotonicClock,
+    lock: LockstepClock,
+    next_tick_us: u64,
+    cam: Vec<u8>,
+    cam_meta: Option<FrameMeta>,
+    cam_fresh: bool,
+    last_sync_tick: Option<u16>,
+    stats: RunStats,
+    last_report: Option<TickReport>,
+}
+
+impl<T: Transport, F: FrameSource, P: Policy> Runner<T, F, P> {
+    /// A runner; `max_width × max_height` sizes the camera buffer.
+    pub fn new(
+        control: ControlLoop<P>,
+        transport: T,
+        frames: F,
+        mode: ClockMode,
+        period_us: u64,
+        max_width: u16,
+        max_height: u16,
+    ) -> Self {
+        Self {
+            control,
+            transport,
+            frames,
+            mode,
+            period_us: period_us.max(1),
+            mono: MonotonicClock::new(),
+            lock: LockstepClock::default(),
+            next_tick_us: 0,
+            cam: vec![0; max_width as usize * max_height as usize * 3],
+            cam_meta: None,
+            cam_fresh: false,
+            last_sync_tick: None,
+            stats: RunStats::default(),
+            last_report: None,
+        }
+    }
+
+    /// Counters.
+    pub fn stats(&self) -> &RunStats {
+        &self.stats
+    }
+    /// The last tick's report.
+    pub fn last_report(&self) -> Option<&TickReport> {
+        self.last_report.as_ref()
+    }
+    /// The transport (e.g. to flush a log).
+    pub fn transport_mut(&mut self) -> &mut T {
+        &mut self.transport
+    }
+
+    /// The loop's current time, µs.
+    pub fn now_us(&self) -> u64 {
+        match self.mode {
+            ClockMode::Monotonic => self.mono.now_us(),
+            ClockMode::Lockstep => self.lock.now_us(),
+        }
+    }
+
+    fn poll_camera(&mut self, now_us: u64) {
+        match self.frames.poll(now_us) {
+            Ok(Some(v)) => {
+                let n = v.rgb.len();
+                if n <= self.cam.len() {
+                    self.cam[..n].copy_from_slice(v.rgb);
+                    self.cam_meta = Some(v.meta);
+                    self.cam_fresh = true;
+                    self.stats.camera_frames += 1;
+                } else {
+                    self.stats.frame_errors += 1;
+                }
+            }
+            Ok(None) => {}
+            Err(e) => {
+                self.stats.frame_errors += 1;
+                if self.stats.frame_errors.is_power_of_two() {
+                    tracing::warn!(error = %e, count = self.stats.frame_errors, "frame source");
+                }
+            }
+        }
+    }
+
+    fn handle_rx(&mut self, ev: RxEvent, now_us: u64) {
+        match ev {
+            RxEvent::Frame(f) => {
+                self.stats.rx_frames += 1;
+                self.control.on_frame(now_us, &f);
+            }
+            RxEvent::BusError(e) => {
+                self.stats.bus_errors += 1;
+                if e.is_fault() {
+                    let err = if e == crate::transport::BusError::BusOff {
+                        TxError::BusOff
+                    } else {
+                        TxError::WriteFailed
+                    };
+                    self.control.on_tx_error(now_us, err);
+                    tracing::error!(?e, "CAN bus error: comms fault latched");
+                }
+            }
+        }
+    }
+
+    fn send_all(&mut self, now_us: u64, out: &OutFrames) {
+        let mut failed = false;
+        for f in out.iter() {
+            match self.transport.send(f) {
+                Ok(()) => self.stats.tx_frames += 1,
+                Err(e) => {
+                    self.stats.tx_errors += 1;
+                    if !failed {
+                        tracing::error!(error = %e, "CAN write failed: comms fault latched");
+                    }
+                    failed = true;
+                }
+            }
+        }
+        if failed {
+            self.control.on_tx_error(now_us, TxError::WriteFailed);
+        }
+    }
+
+    fn tick(&mut self, now_us: u64) -> TickReport {
+        let camera = match (self.cam_fresh, self.cam_meta) {
+            (true, Some(m)) => Some(CameraFrame {
+                rgb: &self.cam[..m.width as usize * m.height as usize * 3],
+                width: m.width as u32,
+                height: m.height as u32,
+                sequence: m.sequence,
+                timestamp_us: m.timestamp_us,
+            }),
+            _ => None,
+        };
+        self.cam_fresh = false;
+        let mut out = OutFrames::new();
+        let report = self.control.tick(
+            now_us,
+            TickInput {
+                frames: &[],
+                camera,
+            },
+            &mut out,
+        );
+        self.send_all(now_us, &out);
+        self.stats.ticks += 1;
+        self.last_report = Some(report);
+        report
+    }
+
+    fn recv_once(&mut self, wait: Duration, now_us: u64) -> Option<RxEvent> {
+        match self.transport.recv(wait) {
+            Ok(ev) => ev,
+            Err(e) => {
+                self.stats.rx_errors += 1;
+                if self.stats.rx_errors.is_power_of_two() {
+                    tracing::error!(error = %e, count = self.stats.rx_errors, "CAN receive failed");
+                }
+                self.control.on_tx_error(now_us, TxError::WriteFailed);
+                // Do not spin on a dead interface.
+                std::thread::sleep(wait);
+                None
+            }
+        }
+    }
+
+    /// Runs until the next tick (monotonic) or the next sync frame (lockstep) and ticks
+    /// once. Returns `None` if `stop` was set before a tick happened.
+    pub fn step(&mut self, stop: &AtomicBool) -> Option<TickReport> {
+        match self.mode {
+            ClockMode::Monotonic => self.step_monotonic(stop),
+            ClockMode::Lockstep => self.step_lockstep(stop),
+        }
+    }
+
+    fn step_monotonic(&mut self, stop: &AtomicBool) -> Option<TickReport> {
+        let deadline = self.next_tick_us;
+        loop {
+            if stop.load(Ordering::Relaxed) {
+                return None;
+            }
+            let now = self.mono.now_us();
+            self.poll_camera(now);
+            if now >= deadline {
+                break;
+            }
+            let wait = Duration::from_micros(deadline - now).min(MAX_WAIT);
+            if let Some(ev) = self.recv_once(wait, now) {
+                self.handle_rx(ev, self.mono.now_us());
+            }
+        }
+        let now = self.mono.now_us();
+        if now > deadline.saturating_add(self.period_us) && self.stats.ticks > 0 {
+            self.stats.overruns += 1;
+            self.control.note_overrun();
+            self.next_tick_us = now + self.period_us;
+        } else {
+            self.next_tick_us = deadline + self.period_us;
+        }
+        Some(self.tick(now))
+    }
+
+    fn step_lockstep(&mut self, stop: &AtomicBool) -> Option<TickReport> {
+        loop {
+            if stop.load(Ordering::Relaxed) {
+                return None;
+            }
+            let now = self.lock.now_us();
+            let Some(ev) = self.recv_once(MAX_WAIT, now) else {
+                self.poll_camera(now);
+                continue;
+            };
+            if let RxEvent::Frame(f) = ev
+                && f.raw_id() == ids::TIME_SYNC as u32
+                && let Ok(FwMessage::TimeSync(t)) = firmware::decode::<CanFrame>(&f)
+            {
+                match self.lock.sync(t.time_us) {
+                    Ok(now) => {
+                        if let Some(prev) = self.last_sync_tick
+                            && t.tick != prev.wrapping_add(1)
+                        {
+                            self.stats.sync_gaps += 1;
+                        }
+                        self.last_sync_tick = Some(t.tick);
+                        self.handle_rx(ev, now);
+                        self.poll_camera(now);
+                        return Some(self.tick(now));
+                    }
+                    Err(e) => {
+                        self.stats.time_backwards += 1;
+                        tracing::warn!(error = %e, "lockstep sync refused");
+                        continue;
+                    }
+                }
+            }
+            self.handle_rx(ev, now);
+            self.poll_camera(now);
+        }
+    }
+
+    /// Ticks until `stop` is set, then runs [`Runner::shutdown`].
+    pub fn run(&mut self, stop: &AtomicBool) -> RunStats {
+        while self.step(stop).is_some() {}
+        self.shutdown();
+        self.stats
+    }
+
+    /// Zero setpoints and `Set_Axis_State(IDLE)` to every wheel (SIGTERM path).
+    pub fn shutdown(&mut self) {
+        let now = self.now_us();
+        let mut out = OutFrames::new();
+        self.control.shutdown(now, &mut out);
+        self.send_all(now, &out);
+    }
+}

@@ -1,0 +1,82 @@
+//! No heap allocation after start-up: a counting global allocator around N ticks of the
+//! real firmware loop (Runner + ControlLoop + the runtime engine running a model built
+//! with the runtime's blob writer, in-process bus, in-process camera, fake ODrive axes).
+
+mod common;
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use common::{CAM, Rig, colour_model, solid};
+
+struct Counting;
+
+static ALLOCS: AtomicU64 = AtomicU64::new(0);
+thread_local! {
+    static COUNTING: Cell<bool> = const { Cell::new(false) };
+}
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        if COUNTING.with(|c| c.get()) {
+            ALLOCS.fetch_add(1, Ordering::Relaxed);
+        }
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        if COUNTING.with(|c| c.get()) {
+            ALLOCS.fetch_add(1, Ordering::Relaxed);
+        }
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+#[test]
+fn zero_allocations_per_control_tick() {
+    let blob = colour_model();
+    let red = solid(CAM.0 as usize, CAM.1 as usize, [255, 0, 0]);
+    let blue = solid(CAM.0 as usize, CAM.1 as usize, [0, 0, 255]);
+    for motion in ["step", "velocity"] {
+        let mut rig = Rig::new(&blob, motion);
+        rig.arm();
+        // Warm-up (first status period, first decision).
+        for i in 0..20 {
+            rig.step((i % 5 == 0).then_some(&red[..]));
+        }
+        const N: u32 = 1000;
+        let mut decisions = 0;
+        let mut setpoint_ticks = 0;
+        ALLOCS.store(0, Ordering::Relaxed);
+        COUNTING.with(|c| c.set(true));
+        for i in 0..N {
+            let frame = match (i / 100) % 2 {
+                0 => &red[..],
+                _ => &blue[..],
+            };
+            let r = rig.step((i % 5 == 0).then_some(frame));
+            decisions += r.decision.is_some() as u32;
+            setpoint_ticks += (r.setpoints.iter().any(|v| *v != 0.0)) as u32;
+        }
+        COUNTING.with(|c| c.set(false));
+        let allocs = ALLOCS.load(Ordering::Relaxed);
+        println!(
+            "{motion}: {N} ticks, {decisions} decisions, {setpoint_ticks} driving ticks, {allocs} allocations"
+        );
+        assert_eq!(decisions, N / 5, "every frame ran the model");
+        assert!(
+            setpoint_ticks > N / 2,
+            "the robot was driving ({setpoint_ticks} ticks)"
+        );
+        assert_eq!(
+            allocs, 0,
+            "{motion}: {allocs} heap allocations in {N} ticks"
+        );
+    }
+}
