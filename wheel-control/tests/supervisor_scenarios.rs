@@ -335,6 +335,13 @@ fn one_silent_node_stops_all_three_within_three_heartbeat_periods() {
         first_zero > limit,
         "stopped at {first_zero} before 3 periods ({limit})"
     );
+    // Measured from the first heartbeat that did not arrive, that is within 3 periods.
+    let first_missed = t_last_hb + HB_US;
+    assert!(
+        first_zero - first_missed <= 3 * HB_US,
+        "{} µs after the first miss",
+        first_zero - first_missed
+    );
     assert!(
         first_zero <= limit + TICK_US,
         "stopped at {first_zero}, limit {limit}"
