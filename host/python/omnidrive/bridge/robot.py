@@ -42,7 +42,6 @@ import can
 from .dbc import Codec, Decoded
 from .recording import PathLike, Recorder
 from .state import (
-    CLOSED_LOOP_CONTROL,
     FwState,
     Mode,
     RobotState,

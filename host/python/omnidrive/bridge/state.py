@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import dataclasses
 import enum
-import math
 from dataclasses import dataclass, field
 from typing import Mapping, Optional
 
@@ -294,7 +293,3 @@ class StateTracker:
                     int(g[f["blob_crc32"]]), int(g[f["input_width"]]), int(g[f["input_height"]]), t))
         self.state = s
         return s
-
-
-def finite(*vals: float) -> bool:
-    return all(math.isfinite(v) for v in vals)
