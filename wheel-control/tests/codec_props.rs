@@ -256,3 +256,39 @@ proptest! {
         prop_assert_eq!(CanFrame::parse_candump(&text).unwrap(), f);
     }
 }
+
+/// `omnidrive.dbc` lists exactly the ids and DLCs the Rust codecs produce (the
+/// Python suite checks every signal; this catches id-map drift without Python).
+#[test]
+fn dbc_id_map_matches_codecs() {
+    let dbc = include_str!("../omnidrive.dbc");
+    let mut seen = Vec::new();
+    for line in dbc.lines().filter(|l| l.starts_with("BO_ ")) {
+        let mut it = line.split_whitespace();
+        let _ = it.next();
+        let id: u16 = it.next().unwrap().parse().unwrap();
+        let name = it.next().unwrap().trim_end_matches(':');
+        let dlc: usize = it.next().unwrap().parse().unwrap();
+        seen.push(id);
+        if id < 0x100 {
+            let node = NodeId::new((id >> 5) as u8).unwrap();
+            let cmd = (id & 0x1F) as u8;
+            assert_eq!(name, format!("Axis{}_{}", node.get(), cansimple::cmd_name(cmd)));
+            let want = match cmd {
+                cansimple::cmd::ESTOP => 0,
+                cansimple::cmd::CLEAR_ERRORS => 1,
+                _ => 8,
+            };
+            assert_eq!(dlc, want, "{name}");
+        } else {
+            assert_eq!(name, firmware::id_name(id), "id {id:#05x}");
+            assert_eq!(Some(dlc), firmware::dlc_of(id), "{name}");
+        }
+    }
+    // Every firmware id the codec knows is in the DBC, and all 9 CANSimple
+    // messages for each of the 8 nodes.
+    for id in 0x100..=0x11Fu16 {
+        assert_eq!(firmware::dlc_of(id).is_some(), seen.contains(&id), "id {id:#05x}");
+    }
+    assert_eq!(seen.iter().filter(|id| **id < 0x100).count(), 8 * 9);
+}
