@@ -23,8 +23,18 @@ pub struct BenchResult {
     pub median_s: f64,
     /// Fastest inference, seconds.
     pub min_s: f64,
+    /// Mean on-CPU time per inference over the timed runs, seconds (Linux
+    /// `/proc/thread-self/schedstat`): unlike wall time it excludes time the thread spent
+    /// descheduled, so it stays meaningful on a loaded machine. `None` where unavailable.
+    pub cpu_mean_s: Option<f64>,
     /// Multiply-accumulates per inference (from the blob header).
     pub macs: u64,
+}
+
+/// Nanoseconds this thread has spent on a CPU, from `/proc/thread-self/schedstat`.
+pub fn thread_cpu_ns() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    s.split_whitespace().next()?.parse().ok()
 }
 
 impl BenchResult {
@@ -51,17 +61,23 @@ pub fn bench_model(
         model.run_with_isa(isa, &mut arena)?;
     }
     let mut times = Vec::with_capacity(repeats);
+    let cpu0 = thread_cpu_ns();
     for _ in 0..repeats.max(1) {
         let t = Instant::now();
         let out = model.run_with_isa(isa, &mut arena)?;
         times.push(t.elapsed().as_secs_f64());
         std::hint::black_box(out);
     }
+    let cpu_mean_s = match (cpu0, thread_cpu_ns()) {
+        (Some(a), Some(b)) => Some(b.saturating_sub(a) as f64 / 1e9 / times.len() as f64),
+        _ => None,
+    };
     times.sort_by(f64::total_cmp);
     Ok(BenchResult {
         isa,
         median_s: times[times.len() / 2],
         min_s: times[0],
+        cpu_mean_s,
         macs: model.header().macs,
     })
 }

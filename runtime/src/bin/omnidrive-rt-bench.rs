@@ -18,14 +18,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     args.retain(|a| a != "--profile");
     let mut models: Vec<(String, Vec<u8>)> = Vec::new();
     if args.is_empty() {
-        models.push((
-            "discorl-224 (random weights)".into(),
-            discorl_blob(224, 64, 1),
-        ));
-        models.push((
-            "discorl-64 (random weights)".into(),
-            discorl_blob(64, 64, 2),
-        ));
+        models.push(("discorl-224 (random w.)".into(), discorl_blob(224, 64, 1)));
+        models.push(("discorl-64 (random w.)".into(), discorl_blob(64, 64, 2)));
     }
     for path in &args {
         models.push((
@@ -44,14 +38,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     let best_peak = peaks.iter().map(|p| p.1).fold(0.0, f64::max);
     println!(
-        "{:<34} {:>9} {:>10} {:>10} {:>9} {:>9} {:>9} {:>11} {:>10}",
+        "{:<30} {:>8} {:>9} {:>8} {:>8} {:>8} {:>7} {:>7} {:>7} {:>9} {:>8}",
         "model",
         "isa",
         "median ms",
         "min ms",
+        "cpu ms",
         "GFLOP/s",
-        "% peak",
-        "%pk@min",
+        "%pk med",
+        "%pk min",
+        "%pk cpu",
         "arena KiB",
         "blob KiB"
     );
@@ -60,15 +56,19 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let warmup = (repeats / 5).max(3);
         for &isa in &isas {
             let r = bench_blob(blob, isa, warmup, repeats)?;
+            let pct = |secs: f64| 100.0 * 2.0 * r.macs as f64 / secs / 1e9 / best_peak;
+            let cpu = r.cpu_mean_s.unwrap_or(f64::NAN);
             println!(
-                "{:<34} {:>9} {:>10.3} {:>10.3} {:>9.1} {:>8.1}% {:>8.1}% {:>11.1} {:>10.1}",
+                "{:<30} {:>8} {:>9.3} {:>8.3} {:>8.3} {:>8.1} {:>6.1}% {:>6.1}% {:>6.1}% {:>9.1} {:>8.1}",
                 name,
                 format!("{isa:?}"),
                 r.median_s * 1e3,
                 r.min_s * 1e3,
+                cpu * 1e3,
                 r.gflops(),
-                100.0 * r.gflops() / best_peak,
-                100.0 * 2.0 * r.macs as f64 / r.min_s / 1e9 / best_peak,
+                pct(r.median_s),
+                pct(r.min_s),
+                pct(cpu),
                 model.required_arena_bytes() as f64 / 1024.0,
                 blob.len() as f64 / 1024.0
             );

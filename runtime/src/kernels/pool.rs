@@ -57,6 +57,7 @@ impl PoolGeom {
 
 /// One output row of a max pool over input rows `lo..hi`, `row(r)` giving input row `r`
 /// (`iw·c` values). Padding never wins (it acts as −∞).
+#[inline(always)]
 pub(crate) fn max_pool_row<'a>(
     p: &PoolGeom,
     row: impl Fn(usize) -> &'a [f32],
