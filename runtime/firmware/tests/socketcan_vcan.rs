@@ -1,0 +1,155 @@
+//! SocketCAN on a real `vcan0`: run inside `tests/vm/run-in-vm` on kernels without CAN
+//! (`tests/vm/run-in-vm cargo test -p omnidrive-firmware --test socketcan_vcan`). On a
+//! host without AF_CAN or without vcan0 the tests say so and pass without checking
+//! anything else (the HIL suite runs them in the VM).
+
+mod common;
+
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use embedded_can::{ExtendedId, Frame, StandardId};
+use omnidrive_firmware::transport::socketcan::{SocketCanTransport, af_can_supported};
+use omnidrive_firmware::transport::{RxEvent, Transport};
+use omnidrive_wheel_control::cansimple::{self, Message, NodeId};
+use omnidrive_wheel_control::protocol::CanFrame;
+
+fn open_pair() -> Option<(SocketCanTransport, SocketCanTransport)> {
+    if !af_can_supported() {
+        eprintln!("skipped: no AF_CAN on this kernel (run inside tests/vm/run-in-vm)");
+        return None;
+    }
+    let a = match SocketCanTransport::open("vcan0", true) {
+        Ok(a) => a,
+        Err(e) => {
+            eprintln!("skipped: {e}");
+            return None;
+        }
+    };
+    let b = SocketCanTransport::open("vcan0", false).expect("second socket on vcan0");
+    Some((a, b))
+}
+
+fn recv_frame(t: &mut SocketCanTransport, within: Duration) -> Option<CanFrame> {
+    let end = Instant::now() + within;
+    while Instant::now() < end {
+        if let Some(RxEvent::Frame(f)) = t.recv(Duration::from_millis(10)).unwrap() {
+            return Some(f);
+        }
+    }
+    None
+}
+
+#[test]
+fn frames_cross_vcan0_and_the_kernel_filter_drops_foreign_ids() {
+    let Some((mut fw, mut other)) = open_pair() else {
+        return;
+    };
+    println!("vcan0 open: AF_CAN supported");
+    // Firmware → bus: the DESIGN.md test vector.
+    let f: CanFrame = cansimple::encode(
+        NodeId::new(1).unwrap(),
+        &Message::SetInputVel {
+            vel: -2.5,
+            torque_ff: 0.25,
+        },
+    )
+    .unwrap();
+    fw.send(&f).unwrap();
+    let got = recv_frame(&mut other, Duration::from_secs(2)).expect("frame on vcan0");
+    assert_eq!(got.to_string(), "02D#000020C00000803E");
+    // Bus → firmware: a heartbeat passes the filter; foreign and extended ids do not.
+    other
+        .send(&CanFrame::new(StandardId::new(0x300).unwrap(), &[1]).unwrap())
+        .unwrap();
+    other
+        .send(&CanFrame::new(ExtendedId::new(0x041).unwrap(), &[2]).unwrap())
+        .unwrap();
+    let hb = CanFrame::parse_candump("041#0000000008000000").unwrap();
+    other.send(&hb).unwrap();
+    let got = recv_frame(&mut fw, Duration::from_secs(2)).expect("heartbeat");
+    assert_eq!(
+        got, hb,
+        "foreign 0x300 and extended 0x041 must be filtered out"
+    );
+    // A remote request round-trips as RTR.
+    other
+        .send(&CanFrame::new_remote(StandardId::new(0x029).unwrap(), 8).unwrap())
+        .unwrap();
+    let got = recv_frame(&mut fw, Duration::from_secs(2)).expect("rtr");
+    assert!(got.is_remote_frame() && got.dlc() == 8);
+    // recv honours its timeout.
+    let t0 = Instant::now();
+    assert!(fw.recv(Duration::from_millis(50)).unwrap().is_none());
+    let waited = t0.elapsed();
+    assert!(
+        waited >= Duration::from_millis(45) && waited < Duration::from_secs(1),
+        "{waited:?}"
+    );
+}
+
+#[test]
+fn firmware_binary_on_vcan0_reports_and_stops_on_sigterm() {
+    let Some((_unused, mut bus)) = open_pair() else {
+        return;
+    };
+    let d = common::tmpdir("vcan-bin");
+    let cfg = common::write_setup(&d, "vcan0", "monotonic");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_omnidrive-firmware"))
+        .args(["--config", cfg.to_str().unwrap()])
+        .stdout(Stdio::null())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .unwrap();
+    // Fw_Status (0x110) shows the loop is up.
+    let t0 = Instant::now();
+    loop {
+        assert!(
+            t0.elapsed() < Duration::from_secs(30),
+            "no Fw_Status on vcan0"
+        );
+        if let Some(f) = recv_frame(&mut bus, Duration::from_millis(100))
+            && f.raw_id() == 0x110
+        {
+            break;
+        }
+    }
+    println!("firmware up on vcan0 after {:?}", t0.elapsed());
+    // SAFETY: kill(2) on our own child.
+    assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGTERM) }, 0);
+    let mut seen = Vec::new();
+    let t1 = Instant::now();
+    while t1.elapsed() < Duration::from_secs(10) {
+        if let Some(f) = recv_frame(&mut bus, Duration::from_millis(50)) {
+            seen.push(f.to_string());
+        }
+        if child.try_wait().unwrap().is_some() && seen.len() >= 6 {
+            break;
+        }
+    }
+    let status = child.wait().unwrap();
+    assert_eq!(status.code(), Some(0));
+    let tail: Vec<&str> = seen
+        .iter()
+        .rev()
+        .take(6)
+        .rev()
+        .map(|s| s.as_str())
+        .collect();
+    assert_eq!(
+        tail,
+        [
+            "00D#0000000000000000",
+            "02D#0000000000000000",
+            "04D#0000000000000000",
+            "007#0100000000000000",
+            "027#0100000000000000",
+            "047#0100000000000000",
+        ],
+        "{seen:?}"
+    );
+    println!(
+        "SIGTERM -> exit 0 with zero setpoints + IDLE seen on vcan0 after {:?}",
+        t1.elapsed()
+    );
+}

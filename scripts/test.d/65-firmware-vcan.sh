@@ -1,0 +1,22 @@
+#!/usr/bin/env bash
+# Suite: the firmware on real SocketCAN vcan0 (in a QEMU VM where the host kernel has no
+# CAN, via tests/vm/run-in-vm): the SocketCAN transport (frames both ways, kernel id
+# filter, RTR, receive timeout) and the omnidrive-firmware binary on vcan0 (Fw_Status on
+# the bus, SIGTERM -> zero setpoints + Set_Axis_State(IDLE) on the bus, exit 0).
+set -euo pipefail
+root=$(cd "$(dirname "$0")/../.." && pwd)
+cd "$root"
+echo "65-firmware-vcan: building the test binary"
+exe=$(cargo test --locked -p omnidrive-firmware --test socketcan_vcan --no-run --message-format=json 2>/dev/null \
+  | python3 -c 'import json,sys
+for l in sys.stdin:
+    m = json.loads(l)
+    if m.get("reason") == "compiler-artifact" and m.get("executable") and m["target"]["name"] == "socketcan_vcan":
+        print(m["executable"])')
+[ -x "$exe" ] || { echo "65-firmware-vcan: FAIL: test binary not built"; exit 1; }
+out=$(mktemp)
+trap 'rm -f "$out"' EXIT
+tests/vm/run-in-vm "$exe" --nocapture --test-threads=1 2>&1 | tee "$out"
+grep -q "vcan0 open: AF_CAN supported" "$out" || { echo "65-firmware-vcan: FAIL: the tests did not run on SocketCAN"; exit 1; }
+grep -q "SIGTERM -> exit 0" "$out" || { echo "65-firmware-vcan: FAIL: binary SIGTERM check did not run"; exit 1; }
+echo "65-firmware-vcan: ok"
