@@ -84,6 +84,7 @@ class FakeStats:
     """What the fake saw, for tests to assert on."""
 
     rx_ignored: int = 0
+    tx_errors: int = 0
     commands: list = field(default_factory=list)  # (id, payload bytes) of accepted host commands
     deadman_trips: int = 0
 
@@ -166,22 +167,35 @@ class FakeRobot:
     # ---- I/O -----------------------------------------------------------------------
     def _send(self, arb_id: int, data: bytes) -> None:
         msg = can.Message(arbitration_id=arb_id, data=data, is_extended_id=False)
+        try:
+            self.bus.send(msg)
+        except can.CanError:
+            # As the firmware does: a failed write is counted (Fw_Counters.Tx_Errors),
+            # never fatal. SocketCAN answers ENOBUFS when its queue is full.
+            self.stats.tx_errors += 1
+            return
         self.sent.append(msg)
-        self.bus.send(msg)
 
     def _run(self) -> None:
         next_tick = time.monotonic()
         while not self._stop.is_set():
+            # Receive until the next tick is due, but always drain what is queued: on a
+            # slow machine (a TCG VM) a tick can take longer than tick_s, and a loop that
+            # only receives while ahead of schedule would never read the bus again.
+            msg = self.bus.recv(timeout=max(0.0, next_tick - time.monotonic()))
+            for _ in range(256):
+                if msg is None:
+                    break
+                with self._lock:
+                    self._on_frame(msg, time.monotonic())
+                msg = self.bus.recv(timeout=0.0)
             now = time.monotonic()
-            while now < next_tick:
-                msg = self.bus.recv(timeout=next_tick - now)
-                if msg is not None:
-                    with self._lock:
-                        self._on_frame(msg, time.monotonic())
-                now = time.monotonic()
-            with self._lock:
-                self._tick(now)
-            next_tick += self.tick_s
+            if now >= next_tick:
+                with self._lock:
+                    self._tick(now)
+                next_tick += self.tick_s
+                if next_tick < now - 5 * self.tick_s:  # far behind: skip ticks, don't burst
+                    next_tick = now + self.tick_s
 
     # ---- receive -------------------------------------------------------------------
     def _on_frame(self, msg: can.Message, now: float) -> None:
@@ -345,7 +359,8 @@ class FakeRobot:
         la = 0xFF if self.last_action is None else self.last_action
         fault = self.fault[0] | (self.fault[1] << 5)
         self._send(STATUS, struct.pack("<BBBBHH", self.state, self.mode, la, fault, self.frame_seq, 0))
-        self._send(COUNTERS, struct.pack("<4H", self.stats.rx_ignored, 0, self.stats.deadman_trips, 0))
+        self._send(COUNTERS, struct.pack("<4H", min(self.stats.rx_ignored, 65535),
+                                                 min(self.stats.tx_errors, 65535), self.stats.deadman_trips, 0))
         self.odo_seq = (self.odo_seq + 1) & 0xFFFF
 
         def i16(v: float) -> int:

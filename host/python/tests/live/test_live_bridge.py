@@ -101,8 +101,12 @@ def live(tmp_path):
         robot.close()
         codes = [_stop(p) for p in reversed(procs)]
         if fake is not None:
+            alive = fake._thread.is_alive()
             fake.stop()
             fake.bus.shutdown()
+            print(f"fake firmware: alive={alive}, {fake.stats.tx_errors} tx errors, "
+                  f"{fake.stats.rx_ignored} rx ignored, {len(fake.stats.commands)} commands")
+            assert alive, "the fake firmware's thread died (see the traceback above)"
         if procs:
             # SIGTERM must stop the firmware cleanly (zero velocity, axes IDLE, exit 0).
             assert codes[0] == 0, f"firmware exited {codes[0]} on SIGTERM; see {tmp_path / 'hil.out'}"
