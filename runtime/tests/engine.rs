@@ -288,3 +288,13 @@ fn argmax_and_sampling_follow_the_probabilities() {
     );
     assert!(counts[2] < 5, "{counts:?}");
 }
+
+/// The loaded model lives on the caller's stack (or in a static): keep it small.
+#[test]
+fn model_and_output_sizes_are_bounded() {
+    let model = std::mem::size_of::<Model<'static>>();
+    let out = std::mem::size_of::<omnidrive_runtime::Output>();
+    println!("size_of Model = {model} bytes, Output = {out} bytes");
+    assert!(model <= 16 * 1024, "Model is {model} bytes");
+    assert!(out <= 256, "Output is {out} bytes");
+}

@@ -4,7 +4,7 @@
 //!
 //! `cargo run --release -p omnidrive-runtime --features std --bin omnidrive-rt-bench [--repeats N] [blob.odm ...]`
 
-use omnidrive_runtime::bench::{bench_blob, discorl_blob, fma_peak_gflops};
+use omnidrive_runtime::bench::{bench_blob, discorl_blob, fma_peak_gflops, thread_cpu_ns};
 use omnidrive_runtime::{Isa, Model};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -75,21 +75,30 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
         println!("  ({} MMAC)", model.header().macs as f64 / 1e6);
         if profile {
+            // Per op: fastest wall time, and mean on-CPU time (thread schedstat) per run.
             let mut arena = vec![0.0f32; model.required_arena_len()];
             let n = model.header().ops.len();
             let mut best = vec![f64::INFINITY; n];
+            let mut cpu = vec![0.0; n];
             let mut t = vec![0.0; n];
             for _ in 0..repeats {
                 model.run_profiled(isas[0], &mut arena, &mut t)?;
                 for (b, x) in best.iter_mut().zip(&t) {
                     *b = b.min(*x);
                 }
+                let clock = || thread_cpu_ns().map_or(f64::NAN, |ns| ns as f64 / 1e9);
+                model.run_timed(isas[0], &mut arena, &mut t, clock)?;
+                for (c, x) in cpu.iter_mut().zip(&t) {
+                    *c += x / repeats as f64;
+                }
             }
-            for (op, b) in model.header().ops.iter().zip(&best) {
+            println!("    {:>9} {:>9}  op ({:?})", "min ms", "cpu ms", isas[0]);
+            for ((op, b), c) in model.header().ops.iter().zip(&best).zip(&cpu) {
                 let kind = format!("{:?}", op.kind);
                 println!(
-                    "    {:>8.3} ms  {:?} -> {:?}  {}",
+                    "    {:>9.3} {:>9.3}  {:?} -> {:?}  {}",
                     b * 1e3,
+                    c * 1e3,
                     op.input.shape,
                     op.output.shape,
                     &kind[..kind.len().min(40)]

@@ -140,15 +140,28 @@ impl Model<'_> {
         arena: &mut [f32],
         op_seconds: &mut [f64],
     ) -> Result<Output, RunError> {
+        let t0 = std::time::Instant::now();
+        self.run_timed(isa, arena, op_seconds, || t0.elapsed().as_secs_f64())
+    }
+
+    /// Like [`Model::run_with_isa`], storing `clock()` differences around each op into
+    /// `op_seconds[i]` (profiling with any clock, e.g. thread CPU time).
+    pub fn run_timed(
+        &self,
+        isa: Isa,
+        arena: &mut [f32],
+        op_seconds: &mut [f64],
+        mut clock: impl FnMut() -> f64,
+    ) -> Result<Output, RunError> {
         self.check_arena(arena)?;
         if !isa.available() {
             return Err(RunError::IsaUnavailable(isa));
         }
         for (i, op) in self.header().ops.iter().enumerate() {
-            let t = std::time::Instant::now();
+            let t = clock();
             self.exec(isa, op, arena)?;
             if let Some(s) = op_seconds.get_mut(i) {
-                *s = t.elapsed().as_secs_f64();
+                *s = clock() - t;
             }
         }
         let logits = arena.get(range(&self.header().logits)).ok_or(SPLIT)?;
