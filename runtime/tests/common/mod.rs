@@ -6,6 +6,7 @@ pub mod reference;
 use omnidrive_runtime::format::*;
 
 /// xorshift32: deterministic pseudo-random weights without a dependency.
+#[derive(Debug)]
 pub struct Rng(pub u32);
 impl Rng {
     pub fn next_u32(&mut self) -> u32 {
@@ -26,6 +27,7 @@ impl Rng {
 }
 
 /// Appends to the weight section and plans a bump arena.
+#[derive(Debug)]
 pub struct Builder {
     pub weights: Vec<f32>,
     pub arena: u32,
@@ -129,6 +131,7 @@ pub fn tiny_blob() -> Vec<u8> {
 }
 
 /// A sequential network builder over the real format types (plans a bump arena).
+#[derive(Debug)]
 pub struct Net {
     pub b: Builder,
     pub ops: Vec<Op>,
