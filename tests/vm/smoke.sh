@@ -2,6 +2,7 @@
 # Smoke test of the SocketCAN environment, run where vcan0 exists (inside the VM from
 # tests/vm/run-in-vm, or directly on a host with CAN):
 #   tests/vm/run-in-vm tests/vm/smoke.sh [--exit N] [--probe PATH]
+# (waits and candump synchronisation: tests/vm/canwait.sh)
 # Checks: vcan0 is an up vcan link; candump -L receives, in order and byte for byte,
 # what cansend (classic + FD) and cangen send; python-can on socketcan round-trips
 # frames both ways with can-utils; the optional Rust probe (socketcan crate) does too.
@@ -37,43 +38,11 @@ else
   bad "vcan0 missing, not vcan, or down"; ip -details link show vcan0 || true
 fi
 
-# Waiting without forking: every fork+exec costs ~0.1-0.5 s in the emulated CPU, so
-# the waits below use bash builtins only (read -t on a private FIFO is a sleep).
-mkfifo "$tmp/nap"; exec {napfd}<>"$tmp/nap"
-nap() { read -r -t "$1" -u "$napfd" _ || true; }
-count_frames() {  # $1 = dump file -> number of lines after the first sync frame, sync frames excluded
-  local line seen=0 n=0
-  while IFS= read -r line; do
-    case "$line" in *" vcan0 7FF#5359") seen=1 ;; *) [ $seen = 1 ] && n=$((n + 1)) ;; esac
-  done < "$1"
-  echo "$n"
-}
-frames_after_sync() { awk '/ vcan0 7FF#5359$/ { s = 1; next } s' "$1"; }
-wait_lines() {  # $1 file, $2 count: wait (0.1 s steps, 30 s at most) for $2 frames
-  local i
-  for i in $(seq 1 300); do
-    [ "$(count_frames "$1")" -ge "$2" ] && return 0
-    nap 0.1
-  done
-  return 1
-}
-# Start `candump -L` on vcan0 and block until it provably receives: send a sync frame
-# (id 0x7ff) every 0.3 s until it shows up in the dump. (candump has no "ready" signal;
-# a frame sent before its socket is bound is simply not seen.)
-start_dump() {  # $1 = output file; sets dump_pid
-  candump -L vcan0 > "$1" &
-  dump_pid=$!
-  local i line
-  for i in $(seq 1 100); do
-    cansend vcan0 7FF#5359
-    nap 0.3
-    while IFS= read -r line; do
-      case "$line" in *" vcan0 7FF#5359") return 0 ;; esac
-    done < "$1"
-  done
-  return 1
-}
-stop_dump() { kill "$dump_pid" 2>/dev/null; wait "$dump_pid" 2>/dev/null || true; }
+. "$here/canwait.sh"
+start_dump() { can_dump_start "$1"; }
+stop_dump() { can_dump_stop; }
+frames_after_sync() { can_dump_frames "$1"; }
+wait_lines() { can_wait_frames "$1" "$2" 30; }
 
 # 2. cansend -> candump -L, classic and FD frames, exact text.
 if start_dump "$tmp/dump1"; then
@@ -98,7 +67,7 @@ fi
 
 # 3. cangen -> candump: count.
 if start_dump "$tmp/dump2"; then
-  cangen vcan0 -n 200 -g 0 -I 100 -L 8
+  cangen vcan0 -n 200 -g 1 -I 100 -L 8
   wait_lines "$tmp/dump2" 200 || true
   stop_dump
   n=$(frames_after_sync "$tmp/dump2" | grep -c ' vcan0 100#' || true)
