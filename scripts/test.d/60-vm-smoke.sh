@@ -32,6 +32,7 @@ probe=$probe_target/debug/omnidrive-socketcan-probe
 
 if ! tests/vm/host-vcan 2>/dev/null; then
   # Builds/caches the image too, so the timing below is the boot, not the download.
+  expect_rc 125 "OMNIDRIVE_VM=never fails on a host without vcan" env OMNIDRIVE_VM=never tests/vm/run-in-vm true
   expect_rc 124 "a VM that outlives OMNIDRIVE_VM_TIMEOUT=1 is killed" env OMNIDRIVE_VM_TIMEOUT=1 tests/vm/run-in-vm true
 fi
 
