@@ -82,6 +82,28 @@ pub fn bench_model(
     })
 }
 
+/// (median, min) wall time (seconds) of preprocessing a `width × height` RGB8 frame into the
+/// model's input tensor (crop, area resize, normalisation, layout).
+pub fn bench_preprocess(
+    model: &Model<'_>,
+    width: usize,
+    height: usize,
+    repeats: usize,
+) -> Result<(f64, f64), RunError> {
+    let frame: Vec<u8> = (0..width * height * 3).map(|i| (i % 251) as u8).collect();
+    let mut arena = std::vec![0.0f32; model.required_arena_len()];
+    let f = crate::Frame::rgb8(&frame, width, height);
+    model.preprocess(&f, &mut arena)?;
+    let mut times = Vec::with_capacity(repeats);
+    for _ in 0..repeats.max(1) {
+        let t = Instant::now();
+        model.preprocess(&f, &mut arena)?;
+        times.push(t.elapsed().as_secs_f64());
+    }
+    times.sort_by(f64::total_cmp);
+    Ok((times[times.len() / 2], times[0]))
+}
+
 /// [`bench_model`] on a blob's bytes.
 pub fn bench_blob(
     blob: &[u8],

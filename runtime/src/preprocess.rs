@@ -127,43 +127,11 @@ pub fn check_frame(frame: &Frame<'_>) -> Result<(), FrameError> {
     }
 }
 
-/// Per output index along one axis: the source span `[lo, hi)` and the weights of its first
-/// and last pixel (in units of 1/out source pixel; interior pixels weigh `out`).
-#[derive(Clone, Copy)]
-struct Span {
-    lo: usize,
-    hi: usize,
-    first: u64,
-    last: u64,
-}
-
-/// Output pixel `o` of `n_out` covers source `[o·n_in, (o+1)·n_in)` in units of 1/n_out.
-fn span(o: usize, n_in: usize, n_out: usize) -> Span {
-    let a = (o * n_in) as u64;
-    let b = ((o + 1) * n_in) as u64;
-    let unit = n_out as u64;
-    let lo = (a / unit) as usize;
-    let hi = b.div_ceil(unit) as usize;
-    let first = ((lo as u64 + 1) * unit).min(b) - a;
-    let last = b - ((hi as u64 - 1) * unit).max(a);
-    Span {
-        lo,
-        hi,
-        first,
-        last,
-    }
-}
-
-fn weight(s: &Span, i: usize, unit: u64) -> u64 {
-    if s.hi - s.lo == 1 {
-        s.first.min(s.last)
-    } else if i == s.lo {
-        s.first
-    } else if i + 1 == s.hi {
-        s.last
-    } else {
-        unit
-    }
+/// Overlap (in units of 1/n_out source pixel) of source pixel `i` — covering
+/// `[i·unit, (i+1)·unit)` — with the output pixel's span `[a, b)`.
+#[inline(always)]
+fn overlap(i: usize, unit: u64, a: u64, b: u64) -> u64 {
+    ((i as u64 + 1) * unit).min(b) - (i as u64 * unit).max(a)
 }
 
 /// Writes the model input for `frame` into `out` (`spec.tensor_shape()` elements).
@@ -187,20 +155,37 @@ pub fn preprocess(spec: &InputSpec, frame: &Frame<'_>, out: &mut [f32]) -> Resul
     }
     let total = (ch as u64) * (cw as u64); // Σ weights = ch·cw in units of 1/(oh·ow)
     let inv_total = 1.0 / total as f64;
+    // Output pixel o of n_out covers source [o·n_in, (o+1)·n_in) in units of 1/n_out, so all
+    // weights are integers and their sum per output pixel is exactly ch·cw.
+    let (uy, ux) = (oh as u64, ow as u64);
+    let order: [usize; 3] = match spec.channel_order {
+        ChannelOrder::Rgb => [0, 1, 2],
+        ChannelOrder::Bgr => [2, 1, 0],
+    };
     for oy in 0..oh {
-        let sy = span(oy, ch, oh);
+        let ay = (oy * ch) as u64;
+        let by = ay + ch as u64;
+        let (ylo, yhi) = ((ay / uy) as usize, by.div_ceil(uy) as usize);
+        let (mut ax, mut xlo, mut xhi) = (0u64, 0usize, 0usize);
         for ox in 0..ow {
-            let sx = span(ox, cw, ow);
+            let bx = ax + cw as u64;
+            while (xhi as u64) * ux < bx {
+                xhi += 1;
+            }
             let mut acc = [0u64; 3];
-            for y in sy.lo..sy.hi {
-                let wy = weight(&sy, y, oh as u64);
-                let row = &frame.data[(y0 + y) * frame.stride..];
-                for x in sx.lo..sx.hi {
-                    let wxy = wy * weight(&sx, x, ow as u64);
-                    let p = &row[3 * (x0 + x)..3 * (x0 + x) + 3];
-                    for k in 0..3 {
-                        acc[k] += wxy * p[k] as u64;
-                    }
+            for y in ylo..yhi {
+                let wy = overlap(y, uy, ay, by);
+                let row_start = (y0 + y) * frame.stride + 3 * (x0 + xlo);
+                let px = &frame.data[row_start..row_start + 3 * (xhi - xlo)];
+                let mut rs = [0u64; 3];
+                for (i, p) in px.chunks_exact(3).enumerate() {
+                    let wx = overlap(xlo + i, ux, ax, bx);
+                    rs[0] += wx * p[0] as u64;
+                    rs[1] += wx * p[1] as u64;
+                    rs[2] += wx * p[2] as u64;
+                }
+                for k in 0..3 {
+                    acc[k] += wy * rs[k];
                 }
             }
             let dst = if spec.transpose_hw {
@@ -208,13 +193,13 @@ pub fn preprocess(spec: &InputSpec, frame: &Frame<'_>, out: &mut [f32]) -> Resul
             } else {
                 oy * ow + ox
             };
-            for k in 0..3 {
-                let src_k = match spec.channel_order {
-                    ChannelOrder::Rgb => k,
-                    ChannelOrder::Bgr => 2 - k,
-                };
+            for (k, &src_k) in order.iter().enumerate() {
                 let p = (acc[src_k] as f64 * inv_total) as f32;
                 out[dst * 3 + k] = normalise(&spec.normalisation, k, p);
+            }
+            ax = bx;
+            while ((xlo + 1) as u64) * ux <= ax {
+                xlo += 1;
             }
         }
     }

@@ -247,3 +247,24 @@ fn common_net() -> common::Net {
         .dense(2, false);
     n
 }
+
+#[test]
+fn upscale_is_a_box_filter_and_any_size_is_accepted() {
+    // 2 → 3 columns: output 0 = p0, output 1 = mean(p0, p1) (equal 1/3 overlaps), output 2 = p1.
+    let data = frame_bytes(2, 1, |x, _, _| [30, 90][x]);
+    let spec = InputSpec::rgb(1, 3, Normalisation::Raw255);
+    let mut out = vec![0.0; 9];
+    preprocess(&spec, &Frame::rgb8(&data, 2, 1), &mut out).unwrap();
+    assert_eq!([out[0], out[3], out[6]], [30.0, 60.0, 90.0]);
+    // Constant frames of odd sizes stay constant through crop + resize (weights sum to 1).
+    let mut spec = InputSpec::rgb(7, 5, Normalisation::Raw255);
+    for crop in [Crop::None, Crop::CentreSquare] {
+        spec.crop = crop;
+        for (w, h) in [(1, 1), (3, 997), (641, 479), (13, 2)] {
+            let data = vec![123u8; w * h * 3];
+            let mut out = vec![0.0; 7 * 5 * 3];
+            preprocess(&spec, &Frame::rgb8(&data, w, h), &mut out).unwrap();
+            assert!(out.iter().all(|&v| (v - 123.0).abs() < 1e-4), "{w}x{h} {crop:?}");
+        }
+    }
+}

@@ -4,7 +4,9 @@
 //!
 //! `cargo run --release -p omnidrive-runtime --features std --bin omnidrive-rt-bench [--repeats N] [blob.odm ...]`
 
-use omnidrive_runtime::bench::{bench_blob, discorl_blob, fma_peak_gflops, thread_cpu_ns};
+use omnidrive_runtime::bench::{
+    bench_blob, bench_preprocess, discorl_blob, fma_peak_gflops, thread_cpu_ns,
+};
 use omnidrive_runtime::{Isa, Model};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -73,7 +75,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 blob.len() as f64 / 1024.0
             );
         }
-        println!("  ({} MMAC)", model.header().macs as f64 / 1e6);
+        let spec = model.header().input_spec;
+        let (pre_med, pre_min) = bench_preprocess(&model, 640, 480, repeats.min(50))?;
+        println!(
+            "  ({:.1} MMAC; preprocess 640x480 RGB8 -> {}x{}: median {:.3} ms, min {:.3} ms)",
+            model.header().macs as f64 / 1e6,
+            spec.height,
+            spec.width,
+            pre_med * 1e3,
+            pre_min * 1e3
+        );
         if profile {
             // Per op: fastest wall time, and mean on-CPU time (thread schedstat) per run.
             let mut arena = vec![0.0f32; model.required_arena_len()];
