@@ -2,7 +2,7 @@
 //! measured FMA peak. With no arguments it benchmarks synthetic DisCoRL-shaped students at
 //! 224×224 and 64×64; otherwise each argument is a `.odm` blob path.
 //!
-//! `cargo run --release -p omnidrive-runtime --features std --bin omnidrive-rt-bench [--repeats N] [blob.odm ...]`
+//! `cargo run --release -p omnidrive-runtime --features std --bin omnidrive-rt-bench -- [--repeats N] [--isa avx512|avx2|portable] [--profile] [blob.odm ...]`
 
 use omnidrive_runtime::bench::{
     bench_blob, bench_preprocess, discorl_blob, fma_peak_gflops, thread_cpu_ns,
@@ -14,6 +14,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut repeats = 50usize;
     if let Some(i) = args.iter().position(|a| a == "--repeats") {
         repeats = args.get(i + 1).ok_or("--repeats needs a number")?.parse()?;
+        args.drain(i..i + 2);
+    }
+    let mut only: Option<Isa> = None;
+    if let Some(i) = args.iter().position(|a| a == "--isa") {
+        only = Some(match args.get(i + 1).map(String::as_str) {
+            Some("avx512") => Isa::Avx512,
+            Some("avx2") => Isa::Avx2Fma,
+            Some("portable") => Isa::Portable,
+            _ => return Err("--isa takes avx512, avx2 or portable".into()),
+        });
         args.drain(i..i + 2);
     }
     let profile = args.iter().any(|a| a == "--profile");
@@ -31,8 +41,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     let isas: Vec<Isa> = [Isa::Avx512, Isa::Avx2Fma, Isa::Portable]
         .into_iter()
-        .filter(|i| i.available())
+        .filter(|i| i.available() && only.is_none_or(|o| o == *i))
         .collect();
+    if isas.is_empty() {
+        return Err("the requested ISA is not available on this CPU".into());
+    }
     println!("single-core FMA peak:");
     let peaks: Vec<(Isa, f64)> = isas.iter().map(|&i| (i, fma_peak_gflops(i))).collect();
     for (i, p) in &peaks {

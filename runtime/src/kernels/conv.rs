@@ -190,14 +190,16 @@ unsafe fn pixels<S: Simd, const PB: usize, const NV: usize>(
     }
 }
 
-/// One output row `oy` (`ow × cout` values) into `out`.
+/// One output row `oy` (`ow × cout` values) into `out`. Interior pixels go `PB` at a time
+/// with `NV` vectors of channels; border pixels (clipped window) one at a time with `NS`
+/// vectors, enough independent accumulators to hide the FMA latency.
 ///
 /// # Safety
 /// `x`, `w`, `out` hold at least `ih·iw·cin`, `kh·kw·cin·cout`, `ow·cout` values, `bias`
 /// is null or holds `cout`, and `g` satisfies the format's validation (padding < kernel,
 /// output size from the floor formula).
 #[inline(always)]
-unsafe fn conv_row<S: Simd, const PB: usize, const NV: usize>(
+unsafe fn conv_row<S: Simd, const PB: usize, const NV: usize, const NS: usize>(
     g: &ConvGeom,
     x: *const f32,
     w: *const f32,
@@ -238,7 +240,7 @@ unsafe fn conv_row<S: Simd, const PB: usize, const NV: usize>(
             } else {
                 let kx0 = (-ix).max(0) as usize;
                 let kx1 = (g.iw as isize - ix).min(g.kw as isize).max(kx0 as isize) as usize;
-                pixels::<S, 1, NV>(
+                pixels::<S, 1, NS>(
                     x0.add((ix + kx0 as isize) as usize * g.cin),
                     0,
                     xrs,
@@ -263,7 +265,7 @@ unsafe fn conv_row<S: Simd, const PB: usize, const NV: usize>(
 /// Slice lengths are checked by [`conv2d`]; `g` and `pool` must satisfy the format's
 /// validation rules.
 #[inline(always)]
-pub(crate) unsafe fn conv2d_generic<S: Simd, const PB: usize, const NV: usize>(
+pub(crate) unsafe fn conv2d_generic<S: Simd, const PB: usize, const NV: usize, const NS: usize>(
     g: &ConvGeom,
     input: &[f32],
     w: &[f32],
@@ -281,7 +283,15 @@ pub(crate) unsafe fn conv2d_generic<S: Simd, const PB: usize, const NV: usize>(
             for oy in 0..g.oh {
                 // SAFETY: `out` holds oh·ow·cout values (checked by the caller).
                 unsafe {
-                    conv_row::<S, PB, NV>(g, x, wp, bp, relu, oy, out.as_mut_ptr().add(oy * row))
+                    conv_row::<S, PB, NV, NS>(
+                        g,
+                        x,
+                        wp,
+                        bp,
+                        relu,
+                        oy,
+                        out.as_mut_ptr().add(oy * row),
+                    )
                 };
             }
         }
@@ -295,7 +305,7 @@ pub(crate) unsafe fn conv2d_generic<S: Simd, const PB: usize, const NV: usize>(
                     let slot = next % p.kh;
                     // SAFETY: the ring holds kh·ow·cout values (checked by the caller).
                     unsafe {
-                        conv_row::<S, PB, NV>(
+                        conv_row::<S, PB, NV, NS>(
                             g,
                             x,
                             wp,

@@ -32,7 +32,7 @@ mod x86 {
     ) {
         // SAFETY: forwarded contract of `conv2d_generic`; the CPU has AVX-512F (checked by
         // the dispatcher).
-        unsafe { conv2d_generic::<Avx512, 6, 4>(g, input, w, bias, relu, pool, out) }
+        unsafe { conv2d_generic::<Avx512, 6, 4, 4>(g, input, w, bias, relu, pool, out) }
     }
 
     #[target_feature(enable = "avx2,fma")]
@@ -46,7 +46,7 @@ mod x86 {
         out: &mut [f32],
     ) {
         // SAFETY: as above, with AVX2 + FMA.
-        unsafe { conv2d_generic::<Avx2, 6, 2>(g, input, w, bias, relu, pool, out) }
+        unsafe { conv2d_generic::<Avx2, 6, 2, 4>(g, input, w, bias, relu, pool, out) }
     }
 }
 
@@ -100,7 +100,7 @@ pub(crate) fn conv2d(
     match isa {
         // SAFETY: lengths checked above; geometry validated at load.
         Isa::Portable => unsafe {
-            conv2d_generic::<Portable, 4, 2>(g, input, w, bias, relu, pool, out)
+            conv2d_generic::<Portable, 4, 2, 4>(g, input, w, bias, relu, pool, out)
         },
         #[cfg(target_arch = "x86_64")]
         // SAFETY: as above, and `isa.available()` confirmed AVX-512F on this CPU.
@@ -109,7 +109,7 @@ pub(crate) fn conv2d(
         // SAFETY: as above, AVX2 + FMA confirmed.
         Isa::Avx2Fma => unsafe { x86::conv_avx2(g, input, w, bias, relu, pool, out) },
         #[cfg(not(target_arch = "x86_64"))]
-        _ => unsafe { conv2d_generic::<Portable, 4, 2>(g, input, w, bias, relu, pool, out) },
+        _ => unsafe { conv2d_generic::<Portable, 4, 2, 4>(g, input, w, bias, relu, pool, out) },
     }
     Ok(())
 }
