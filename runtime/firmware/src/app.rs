@@ -155,6 +155,13 @@ pub fn run(mut cfg: Config, ov: &Overrides, stop: &AtomicBool) -> Result<RunStat
     );
     tracing::info!(iface = %cfg.can.interface, clock = ?cfg.clock.mode, "firmware running");
     let stats = runner.run(stop);
-    tracing::info!(?stats, "firmware stopped: wheels zeroed, axes IDLE");
+    let l = runner.latency();
+    tracing::info!(
+        ?stats,
+        frame_to_can_p50_us = l.quantile_us(0.5),
+        frame_to_can_p99_us = l.quantile_us(0.99),
+        frame_to_can_max_us = l.max_us(),
+        "firmware stopped: wheels zeroed, axes IDLE"
+    );
     Ok(stats)
 }

@@ -26,6 +26,66 @@ use crate::transport::{RxEvent, Transport};
 /// Longest single wait on the bus, so a stop request is seen promptly.
 pub const MAX_WAIT: Duration = Duration::from_millis(5);
 
+/// Bucket width of [`LatencyHistogram`], µs.
+pub const LATENCY_BUCKET_US: u64 = 50;
+/// Buckets of [`LatencyHistogram`] (the last one collects everything above 100 ms).
+pub const LATENCY_BUCKETS: usize = 2001;
+
+/// Frame → CAN latency (camera frame taken from its source → the tick's frames written
+/// to the bus), in fixed 50 µs buckets: no allocation, percentiles to 50 µs.
+#[derive(Debug, Clone)]
+pub struct LatencyHistogram {
+    counts: [u32; LATENCY_BUCKETS],
+    total: u64,
+    max_us: u64,
+}
+
+impl Default for LatencyHistogram {
+    fn default() -> Self {
+        Self {
+            counts: [0; LATENCY_BUCKETS],
+            total: 0,
+            max_us: 0,
+        }
+    }
+}
+
+impl LatencyHistogram {
+    /// Adds one sample.
+    pub fn record(&mut self, us: u64) {
+        let b = ((us / LATENCY_BUCKET_US) as usize).min(LATENCY_BUCKETS - 1);
+        self.counts[b] = self.counts[b].saturating_add(1);
+        self.total += 1;
+        self.max_us = self.max_us.max(us);
+    }
+    /// Samples recorded.
+    pub fn count(&self) -> u64 {
+        self.total
+    }
+    /// Largest sample, µs.
+    pub fn max_us(&self) -> u64 {
+        self.max_us
+    }
+    /// Upper edge (µs) of the bucket holding the `q`-quantile (0..=1), `None` if empty.
+    pub fn quantile_us(&self, q: f64) -> Option<u64> {
+        if self.total == 0 {
+            return None;
+        }
+        let rank = ((q.clamp(0.0, 1.0) * self.total as f64).ceil() as u64).max(1);
+        let mut seen = 0u64;
+        for (i, c) in self.counts.iter().enumerate() {
+            seen += *c as u64;
+            if seen >= rank {
+                if i == LATENCY_BUCKETS - 1 {
+                    return Some(self.max_us);
+                }
+                return Some(((i as u64 + 1) * LATENCY_BUCKET_US).min(self.max_us.max(1)));
+            }
+        }
+        Some(self.max_us)
+    }
+}
+
 /// Counters of the std edge (the loop and the supervisor keep their own).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct RunStats {
@@ -71,6 +131,8 @@ pub struct Runner<T, F, P: Policy> {
     last_sync_tick: Option<u16>,
     stats: RunStats,
     last_report: Option<TickReport>,
+    cam_taken_at: Option<std::time::Instant>,
+    latency: LatencyHistogram,
 }
 
 impl<T: Transport, F: FrameSource, P: Policy> Runner<T, F, P> {
@@ -99,12 +161,18 @@ impl<T: Transport, F: FrameSource, P: Policy> Runner<T, F, P> {
             last_sync_tick: None,
             stats: RunStats::default(),
             last_report: None,
+            cam_taken_at: None,
+            latency: LatencyHistogram::default(),
         }
     }
 
     /// Counters.
     pub fn stats(&self) -> &RunStats {
         &self.stats
+    }
+    /// Frame → CAN latency on the wall clock (meaningful in monotonic mode).
+    pub fn latency(&self) -> &LatencyHistogram {
+        &self.latency
     }
     /// The last tick's report.
     pub fn last_report(&self) -> Option<&TickReport> {
@@ -131,6 +199,7 @@ impl<T: Transport, F: FrameSource, P: Policy> Runner<T, F, P> {
                     self.cam[..n].copy_from_slice(v.rgb);
                     self.cam_meta = Some(v.meta);
                     self.cam_fresh = true;
+                    self.cam_taken_at = Some(std::time::Instant::now());
                     self.stats.camera_frames += 1;
                 } else {
                     self.stats.frame_errors += 1;
@@ -197,6 +266,7 @@ impl<T: Transport, F: FrameSource, P: Policy> Runner<T, F, P> {
             }),
             _ => None,
         };
+        let had_camera = camera.is_some();
         self.cam_fresh = false;
         let mut out = OutFrames::new();
         let report = self.control.tick(
@@ -208,6 +278,9 @@ impl<T: Transport, F: FrameSource, P: Policy> Runner<T, F, P> {
             &mut out,
         );
         self.send_all(now_us, &out);
+        if had_camera && let Some(t) = self.cam_taken_at.take() {
+            self.latency.record(t.elapsed().as_micros() as u64);
+        }
         self.stats.ticks += 1;
         self.last_report = Some(report);
         report
@@ -316,5 +389,25 @@ impl<T: Transport, F: FrameSource, P: Policy> Runner<T, F, P> {
         let mut out = OutFrames::new();
         self.control.shutdown(now, &mut out);
         self.send_all(now, &out);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn latency_quantiles() {
+        let mut h = LatencyHistogram::default();
+        assert_eq!(h.quantile_us(0.5), None);
+        for us in 1..=100u64 {
+            h.record(us * 10); // 10 µs .. 1000 µs
+        }
+        assert_eq!(h.count(), 100);
+        assert_eq!(h.max_us(), 1000);
+        assert_eq!(h.quantile_us(0.5), Some(550)); // 500 µs lies in [500, 550)
+        assert_eq!(h.quantile_us(0.99), Some(1000));
+        h.record(10_000_000);
+        assert_eq!(h.quantile_us(1.0), Some(10_000_000));
     }
 }

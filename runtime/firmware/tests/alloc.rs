@@ -69,6 +69,16 @@ fn zero_allocations_per_control_tick() {
         println!(
             "{motion}: {N} ticks, {decisions} decisions, {setpoint_ticks} driving ticks, {allocs} allocations"
         );
+        println!(
+            "sizes: ControlLoop<ModelPolicy> {} B, OutFrames {} B, Runner {} B; heap, allocated at start-up: camera buffer {} B, arena {} B",
+            std::mem::size_of::<
+                omnidrive_runtime::control::ControlLoop<omnidrive_firmware::model::ModelPolicy<'_>>,
+            >(),
+            std::mem::size_of::<omnidrive_runtime::control::OutFrames>(),
+            std::mem::size_of_val(&rig.runner),
+            CAM.0 as usize * CAM.1 as usize * 3,
+            rig.runner.control.policy().arena_bytes(),
+        );
         assert_eq!(decisions, N / 5, "every frame ran the model");
         assert!(
             setpoint_ticks > N / 2,

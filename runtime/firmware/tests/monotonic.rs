@@ -1,0 +1,131 @@
+//! The real-time path: the runner on the monotonic clock (10 ms ticks) against fake
+//! ODrive axes served by a simulator thread, camera frames at 20 Hz from another
+//! thread. Checks tick rate, arming, decisions and frame → CAN latency (printed).
+
+mod common;
+
+use std::path::Path;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use common::fake_nodes::FakeNodes;
+use common::{CAM, colour_model, config_text, solid};
+use omnidrive_firmware::config::{ClockMode, Config};
+use omnidrive_firmware::frame_source::FrameMeta;
+use omnidrive_firmware::frame_source::shared::shared_frames;
+use omnidrive_firmware::model::{ModelPolicy, verify};
+use omnidrive_firmware::runner::Runner;
+use omnidrive_firmware::transport::inproc::InProcessBus;
+use omnidrive_firmware::transport::{RxEvent, Transport};
+use omnidrive_runtime::control::ControlLoop;
+use omnidrive_wheel_control::protocol::CanFrame;
+use omnidrive_wheel_control::protocol::firmware::{self, FwMessage};
+use omnidrive_wheel_control::supervisor::State;
+
+#[test]
+fn real_time_ticks_arm_decide_and_measure_latency() {
+    let blob = colour_model();
+    let text =
+        config_text("fake", "monotonic").replacen("motion = \"step\"", "motion = \"velocity\"", 1);
+    let cfg = Config::parse(&text, Path::new("/tmp/m.toml")).unwrap();
+    let (info, _) = verify(&blob, Path::new("m"), CAM.0, CAM.1).unwrap();
+    let control = ControlLoop::new(
+        ModelPolicy::new(&blob).unwrap(),
+        cfg.control_config(Some(info)),
+    )
+    .unwrap();
+    let bus = InProcessBus::new(1024);
+    let fw = bus.endpoint();
+    let mut sim = bus.endpoint();
+    let (camera, source) = shared_frames(CAM.0, CAM.1);
+    let mut runner = Runner::new(
+        control,
+        fw,
+        source,
+        ClockMode::Monotonic,
+        10_000,
+        CAM.0,
+        CAM.1,
+    );
+    let stop = Arc::new(AtomicBool::new(false));
+    let done = Arc::new(AtomicBool::new(false));
+
+    let sim_thread = {
+        let done = done.clone();
+        std::thread::spawn(move || {
+            let t0 = Instant::now();
+            let mut nodes = FakeNodes::new([0, 1, 2], 100_000, 10_000);
+            sim.send(&firmware::encode::<CanFrame>(&FwMessage::Arm).unwrap())
+                .unwrap();
+            let mut next = Duration::ZERO;
+            let mut seq = 0;
+            let red = solid(CAM.0 as usize, CAM.1 as usize, [255, 0, 0]);
+            let mut next_frame = Duration::from_millis(300);
+            while !done.load(Ordering::Relaxed) {
+                if let Ok(Some(RxEvent::Frame(f))) = sim.recv(Duration::from_millis(1)) {
+                    nodes.receive(&f);
+                }
+                let el = t0.elapsed();
+                if el >= next {
+                    nodes.advance(el.as_micros() as u64, |f| {
+                        let _ = sim.send(&f);
+                    });
+                    next += Duration::from_millis(10);
+                }
+                if el >= next_frame {
+                    seq += 1;
+                    let meta = FrameMeta {
+                        width: CAM.0,
+                        height: CAM.1,
+                        sequence: seq,
+                        timestamp_us: el.as_micros() as u64,
+                    };
+                    camera.publish(meta, &red).unwrap();
+                    next_frame += Duration::from_millis(50);
+                }
+            }
+            seq
+        })
+    };
+
+    let t0 = Instant::now();
+    let mut decisions = 0;
+    let mut running_ticks = 0;
+    while t0.elapsed() < Duration::from_millis(1500) {
+        let r = runner.step(&stop).unwrap();
+        decisions += r.decision.is_some() as u32;
+        running_ticks += (r.state == State::Running) as u32;
+    }
+    let elapsed = t0.elapsed();
+    done.store(true, Ordering::Relaxed);
+    let frames = sim_thread.join().unwrap();
+    let s = *runner.stats();
+    let l = runner.latency();
+    println!(
+        "monotonic: {} ticks in {:?} ({} overruns), {} running, {} decisions of {} frames; frame->CAN p50 {:?} µs p99 {:?} µs max {} µs",
+        s.ticks,
+        elapsed,
+        s.overruns,
+        running_ticks,
+        decisions,
+        frames,
+        l.quantile_us(0.5),
+        l.quantile_us(0.99),
+        l.max_us()
+    );
+    // 10 ms ticks for 1.5 s: ~150; a loaded CI machine may lose a few to overruns.
+    assert!((100..=152).contains(&s.ticks), "{} ticks", s.ticks);
+    assert!(
+        running_ticks > 50,
+        "armed against the fake axes ({running_ticks} running ticks)"
+    );
+    assert!(decisions >= 10, "{decisions} decisions");
+    assert_eq!(l.count(), decisions as u64);
+    // A frame waits at most one tick for its decision (plus scheduling noise).
+    assert!(
+        l.quantile_us(0.5).unwrap() <= 20_000,
+        "p50 {:?}",
+        l.quantile_us(0.5)
+    );
+}
