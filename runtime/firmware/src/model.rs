@@ -17,10 +17,9 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use omnidrive_runtime::control::{CameraFrame, Decision, Policy};
+use omnidrive_runtime::control::{CameraFrame, Decision, Policy, model_decision};
 use omnidrive_runtime::format::parse_preamble;
 use omnidrive_runtime::{Frame, LoadError, Model, RunError};
-use omnidrive_wheel_control::motion::N_DISCRETE_ACTIONS;
 use omnidrive_wheel_control::protocol::firmware::ModelInfo;
 use thiserror::Error;
 
@@ -212,7 +211,9 @@ pub fn install(
     Ok(info)
 }
 
-/// A verified model run by the runtime's engine: the [`Policy`] of the robot.
+/// A verified model run by the runtime's engine, owning its arena and timing each
+/// decision: the [`Policy`] of the robot (the runtime's no_std
+/// [`omnidrive_runtime::control::ModelPolicy`] borrows its arena instead).
 #[derive(Debug)]
 pub struct ModelPolicy<'m> {
     model: Model<'m>,
@@ -251,20 +252,10 @@ impl Policy for ModelPolicy<'_> {
     type Error = RunError;
     fn decide(&mut self, frame: &CameraFrame<'_>) -> Result<Decision, RunError> {
         let t0 = Instant::now();
-        let f = Frame::rgb8(frame.rgb, frame.width as usize, frame.height as usize);
-        let out = self.model.infer(&f, &mut self.arena)?;
-        let mut probs = [0.0f32; N_DISCRETE_ACTIONS];
-        for (p, q) in probs.iter_mut().zip(out.probabilities()) {
-            *p = *q;
+        let mut d = model_decision(&self.model, &mut self.arena, frame)?;
+        if self.measure_time {
+            d.inference_us = t0.elapsed().as_micros().min(u32::MAX as u128) as u32;
         }
-        Ok(Decision {
-            action: out.action.min(u8::MAX as usize) as u8,
-            probs,
-            inference_us: if self.measure_time {
-                t0.elapsed().as_micros().min(u32::MAX as u128) as u32
-            } else {
-                0
-            },
-        })
+        Ok(d)
     }
 }

@@ -54,3 +54,58 @@ impl<P: Policy + ?Sized> Policy for &mut P {
         (**self).decide(frame)
     }
 }
+
+/// Runs `model` on `frame` in `arena` (preprocessing as the blob says, then the graph)
+/// and turns its output into a [`Decision`] (argmax action, probabilities of actions
+/// 0..=3, `inference_us = 0`: there is no clock here). The one mapping from engine
+/// output to decision, shared by [`ModelPolicy`] and the firmware's timed policy.
+pub fn model_decision(
+    model: &crate::Model<'_>,
+    arena: &mut [f32],
+    frame: &CameraFrame<'_>,
+) -> Result<Decision, crate::RunError> {
+    let f = crate::Frame::rgb8(frame.rgb, frame.width as usize, frame.height as usize);
+    let out = model.infer(&f, arena)?;
+    let mut probs = [0.0f32; N_DISCRETE_ACTIONS];
+    for (p, q) in probs.iter_mut().zip(out.probabilities()) {
+        *p = *q;
+    }
+    Ok(Decision {
+        action: out.action.min(u8::MAX as usize) as u8,
+        probs,
+        inference_us: 0,
+    })
+}
+
+/// A loaded model and a caller-owned arena as a [`Policy`] (no_std, no allocation): what
+/// a microcontroller build or an in-process simulator hands to the control loop.
+#[derive(Debug)]
+pub struct ModelPolicy<'m, 'a> {
+    model: crate::Model<'m>,
+    arena: &'a mut [f32],
+}
+
+impl<'m, 'a> ModelPolicy<'m, 'a> {
+    /// Refuses an arena smaller than [`crate::Model::required_arena_len`].
+    pub fn new(model: crate::Model<'m>, arena: &'a mut [f32]) -> Result<Self, crate::RunError> {
+        let needed = model.required_arena_len();
+        if arena.len() < needed {
+            return Err(crate::RunError::ArenaTooSmall {
+                needed,
+                got: arena.len(),
+            });
+        }
+        Ok(Self { model, arena })
+    }
+    /// The model.
+    pub fn model(&self) -> &crate::Model<'m> {
+        &self.model
+    }
+}
+
+impl Policy for ModelPolicy<'_, '_> {
+    type Error = crate::RunError;
+    fn decide(&mut self, frame: &CameraFrame<'_>) -> Result<Decision, crate::RunError> {
+        model_decision(&self.model, self.arena, frame)
+    }
+}

@@ -493,3 +493,68 @@ fn bad_config_is_refused() {
         Err(ControlError::Geometry(_))
     ));
 }
+
+#[test]
+fn model_policy_needs_a_big_enough_arena() {
+    use crate::format::write::encode_blob;
+    use crate::format::*;
+    let input = TensorRef {
+        offset: 0,
+        shape: Shape { h: 1, w: 1, c: 3 },
+    };
+    let logits = TensorRef {
+        offset: 3,
+        shape: Shape { h: 1, w: 1, c: 4 },
+    };
+    let mut header = Header::new(
+        "t",
+        InputSpec::rgb(1, 1, Normalisation::Unit),
+        input,
+        logits,
+    );
+    header
+        .ops
+        .push(Op {
+            kind: OpKind::Dense(Dense {
+                weights: WeightRef { offset: 0, len: 12 },
+                bias: Some(WeightRef { offset: 12, len: 4 }),
+                relu: false,
+            }),
+            input,
+            output: logits,
+        })
+        .unwrap();
+    for a in ["+x", "-x", "+y", "-y"] {
+        header.actions.push(a).unwrap();
+    }
+    header.arena_len = 7;
+    // logit k = R·[k==0] + G·[k==1] + B·[k==2] + 0.5·[k==3]
+    let mut w = [0.0f32; 16];
+    w[0] = 1.0;
+    w[3 + 1] = 1.0;
+    w[6 + 2] = 1.0;
+    w[15] = 0.5;
+    let blob = encode_blob(&header, &w).unwrap();
+    let model = crate::Model::load(&blob).unwrap();
+    let mut small = [0.0f32; 6];
+    assert!(matches!(
+        ModelPolicy::new(model.clone(), &mut small),
+        Err(crate::RunError::ArenaTooSmall { needed: 7, got: 6 })
+    ));
+    let mut arena = [0.0f32; 7];
+    let mut p = ModelPolicy::new(model, &mut arena).unwrap();
+    let green = [0u8, 255, 0, 0, 255, 0];
+    let d = p
+        .decide(&CameraFrame {
+            rgb: &green,
+            width: 2,
+            height: 1,
+            sequence: 1,
+            timestamp_us: 0,
+        })
+        .unwrap();
+    assert_eq!(d.action, 1);
+    // softmax([0, 1, 0, 0.5]): p1 = e / (2 + e + e^0.5) = 0.4269
+    assert!((d.probs.iter().sum::<f32>() - 1.0).abs() < 1e-5);
+    assert!((d.probs[1] - 0.4269).abs() < 1e-3, "{:?}", d.probs);
+}
