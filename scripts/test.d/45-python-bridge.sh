@@ -22,4 +22,21 @@ if [ "$rc" -eq 5 ]; then
   echo "45-python-bridge: pytest collected no tests (exit 5): that is a failure"
   exit 1
 fi
-exit "$rc"
+[ "$rc" -eq 0 ] || exit "$rc"
+
+# The live tests over a real SocketCAN vcan0 (a VM here), against the Python fake
+# firmware until the firmware + simulator HIL target is runnable
+# (OMNIDRIVE_LIVE_TARGET=hil, see host/python/tests/live/test_live_bridge.py).
+# OMNIDRIVE_BRIDGE_LIVE=0 skips this part.
+if [ "${OMNIDRIVE_BRIDGE_LIVE:-1}" = 1 ]; then
+  log=$(mktemp)
+  trap 'rm -f "$log"' EXIT
+  set +e
+  OMNIDRIVE_LIVE_TARGET=fake tests/vm/run-in-vm "$py" -m pytest -q -rs -s -p no:cacheprovider \
+    --rootdir "$root/host/python" "$root/host/python/tests/live" 2>&1 | tee "$log"
+  rc=${PIPESTATUS[0]}
+  set -e
+  [ "$rc" -eq 0 ] || { echo "45-python-bridge: live tests on vcan0 failed (exit $rc)"; exit 1; }
+  grep -Eq '^3 passed' "$log" || { echo "45-python-bridge: live tests did not all run (see the skip reasons above)"; exit 1; }
+  echo "45-python-bridge: live tests passed on SocketCAN vcan0 (fake firmware target)"
+fi
