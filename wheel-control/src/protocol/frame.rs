@@ -115,6 +115,14 @@ pub fn parse_candump_log_line(line: &str) -> Result<(u64, &str, CanFrame), Candu
         .trim_start()
         .split_once(' ')
         .ok_or(CandumpError::MissingHash)?;
+    // python-can's candump writer (and `candump -x`) appends the direction, ` T` (sent) or
+    // ` R` (received), after the frame; can-utils reads such lines too, so do we.
+    let mut tokens = frame.split_ascii_whitespace();
+    let frame = tokens.next().ok_or(CandumpError::MissingHash)?;
+    match (tokens.next(), tokens.next()) {
+        (None, _) | (Some("T" | "R"), None) => {}
+        _ => return Err(CandumpError::TrailingText),
+    }
     Ok((t_us, iface, CanFrame::parse_candump(frame)?))
 }
 
@@ -148,6 +156,8 @@ pub enum CandumpError {
     TooLong,
     /// A `candump -L` line without a `(seconds.micros)` timestamp.
     BadTimestamp,
+    /// Text after the frame other than a direction flag ` T` / ` R`.
+    TrailingText,
 }
 
 impl fmt::Display for CandumpError {
@@ -163,6 +173,9 @@ impl fmt::Display for CandumpError {
             CandumpError::TooLong => "classic CAN frames carry at most 8 data bytes",
             CandumpError::BadTimestamp => {
                 "a candump -L line starts with `(seconds.micros)`, 6 digits after the point"
+            }
+            CandumpError::TrailingText => {
+                "after `ID#DATA` a candump -L line may only carry the direction flag `T` or `R`"
             }
         })
     }
@@ -267,6 +280,40 @@ mod tests {
             self.b[self.n..end].copy_from_slice(s.as_bytes());
             self.n = end;
             Ok(())
+        }
+    }
+
+    #[test]
+    fn log_line_accepts_python_can_direction_flag() {
+        let plain = parse_candump_log_line("(12.000345) vcan0 02D#000020C00000803E").unwrap();
+        for flag in [" T", " R", "  R  "] {
+            let line = alloc_free_concat("(12.000345) vcan0 02D#000020C00000803E", flag);
+            let got = parse_candump_log_line(line.as_str()).unwrap();
+            assert_eq!(got.0, 12_000_345);
+            assert_eq!(got.1, "vcan0");
+            assert_eq!(got.2, plain.2);
+        }
+        assert_eq!(
+            parse_candump_log_line("(12.000345) vcan0 02D#00 X").unwrap_err(),
+            CandumpError::TrailingText
+        );
+        assert_eq!(
+            parse_candump_log_line("(12.000345) vcan0 02D#00 T R").unwrap_err(),
+            CandumpError::TrailingText
+        );
+    }
+
+    /// Joins two strings in a fixed buffer (the crate has no `alloc`).
+    fn alloc_free_concat(a: &str, b: &str) -> Buf {
+        let mut buf = Buf { b: [0; 96], n: 0 };
+        fmt::Write::write_str(&mut buf, a).unwrap();
+        fmt::Write::write_str(&mut buf, b).unwrap();
+        buf
+    }
+
+    impl Buf {
+        fn as_str(&self) -> &str {
+            core::str::from_utf8(&self.b[..self.n]).unwrap()
         }
     }
 
