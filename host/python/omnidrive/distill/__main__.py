@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -41,7 +42,9 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--norm", choices=["imagenet", "raw255", "unit"], default="imagenet",
                    help="input normalisation (recorded in the ONNX metadata; the runtime applies it)")
     t.add_argument("--limit", type=int, default=None, help="use at most this many frames per dataset")
-    t.add_argument("--threads", type=int, default=2, help="torch CPU threads")
+    t.add_argument("--threads", type=int, default=int(os.environ.get("OMNIDRIVE_TORCH_THREADS", "2")),
+                   help="torch CPU threads (default $OMNIDRIVE_TORCH_THREADS or 2; use 1 on a "
+                        "loaded machine, where 2 threads oversubscribe and run 5x slower)")
     t.add_argument("--no-progress", action="store_true", help="no progress bars")
     t.add_argument("--no-export", action="store_true", help="skip the ONNX export")
     b = sub.add_parser("bars", help="bar chart PNG of a forgetting-matrix JSON")

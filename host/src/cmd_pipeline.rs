@@ -1,0 +1,527 @@
+//! `omnidrive eval` and `omnidrive pipeline`: the DisCoRL pipeline end to end.
+//!
+//! ```text
+//! omnidrive eval --model student.odm --task TR --episodes 20 --seed 0
+//! omnidrive eval --teacher oracle --task TC --episodes 20
+//! omnidrive pipeline --quick                # CI: tiny datasets, 1 epoch, sanity checks
+//! omnidrive pipeline --out out/pipeline     # full: the bundled student
+//! ```
+//!
+//! The pipeline is DisCoRL's continual sequence: tasks arrive one at a time (TR, TC, TE);
+//! for task i the simulator records a dataset D_i with task i's teacher, then
+//! `python -m omnidrive.distill` distils D_1 ∪ … ∪ D_i into student i (no task label
+//! anywhere), `omnidrive compile` turns its ONNX export into a model blob, and every
+//! student and the teacher are evaluated on every task with the blob running in the
+//! omnidrive runtime inside the simulator: the forgetting matrix.
+mod policy;
+mod report;
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail, ensure};
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+use omnidrive_sim::dataset::{DatasetConfig, SamplingMode, write_dataset};
+use omnidrive_sim::eval::{EvalPolicy, EvalReport, evaluate};
+use omnidrive_sim::teacher;
+use omnidrive_sim::{EnvConfig, Look, RenderConfig, Renderer, Task};
+
+pub use policy::{Choice, RuntimePolicy, TeacherPolicy};
+pub use report::Matrix;
+
+/// `omnidrive eval`.
+#[derive(Args, Debug)]
+pub struct EvalArgs {
+    /// Compiled student (.odm) to run in the runtime.
+    #[arg(long, conflicts_with = "teacher")]
+    pub model: Option<PathBuf>,
+    /// Evaluate a ground-truth policy instead: oracle, random or walker.
+    #[arg(long)]
+    pub teacher: Option<String>,
+    /// Task: TR, TC, TE (paper reward) or TE-late.
+    #[arg(long)]
+    pub task: String,
+    /// Seeded episodes.
+    #[arg(long, default_value_t = 20)]
+    pub episodes: usize,
+    /// Base seed (episode i uses omnidrive_sim::eval::episode_seed(seed, i)).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Render with robotics-rl-srl's images from this folder (e.g. ../shared/discorl).
+    #[arg(long)]
+    pub assets: Option<PathBuf>,
+    /// Render size (default: the model's input size; 64 for teachers).
+    #[arg(long)]
+    pub render_size: Option<u32>,
+    /// How the action is chosen from the policy's distribution.
+    #[arg(long, value_enum, default_value_t = Choice::Argmax)]
+    pub choice: Choice,
+    /// Also write the per-episode results as JSON.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+}
+
+fn look(assets: &Option<PathBuf>) -> Result<Look> {
+    Ok(match assets {
+        Some(d) => Look::from_dir(d)?,
+        None => Look::procedural(),
+    })
+}
+
+fn episode_bar(n: usize, label: &str) -> ProgressBar {
+    let pb = ProgressBar::new(n as u64);
+    pb.set_style(
+        ProgressStyle::with_template(
+            "{prefix:>28} [{bar:30}] {pos}/{len} episodes {msg} ({elapsed})",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar())
+        .progress_chars("=> "),
+    );
+    pb.set_prefix(label.to_string());
+    pb
+}
+
+/// Evaluates `policy` on `task` with a progress bar.
+fn run_eval(
+    policy: &mut dyn EvalPolicy,
+    task: Task,
+    episodes: usize,
+    seed: u64,
+    look: &Look,
+    size: u32,
+) -> Result<EvalReport> {
+    let mut renderer = Renderer::new(look, RenderConfig::new(size, size))?;
+    let pb = episode_bar(episodes, &format!("{} on {}", policy.name(), task.name()));
+    let mut sum = 0.0;
+    let r = evaluate(
+        EnvConfig::new(task),
+        episodes,
+        seed,
+        &mut renderer,
+        policy,
+        |i, o| {
+            sum += o.reward;
+            pb.set_message(format!("mean {:.1}", sum / (i + 1) as f64));
+            pb.inc(1);
+        },
+    )?;
+    pb.finish_and_clear();
+    Ok(r)
+}
+
+fn report_json(r: &EvalReport, model: &str) -> serde_json::Value {
+    serde_json::json!({
+        "policy": r.policy, "model": model, "task": r.task.name(), "seed": r.seed,
+        "episodes": r.reward.n, "mean": r.reward.mean, "std": r.reward.std,
+        "min": r.reward.min, "max": r.reward.max,
+        "rewards": r.episodes.iter().map(|e| e.reward).collect::<Vec<_>>(),
+        "bumps": r.episodes.iter().map(|e| e.bumps).collect::<Vec<_>>(),
+    })
+}
+
+/// `omnidrive eval`: prints `TASK policy: mean ± std over N episodes`.
+pub fn eval(a: &EvalArgs) -> Result<()> {
+    let task: Task = a.task.parse()?;
+    let look = look(&a.assets)?;
+    let (mut policy, size, model): (Box<dyn EvalPolicy>, u32, String) = match (&a.model, &a.teacher)
+    {
+        (Some(m), None) => {
+            let p = RuntimePolicy::load(m, a.choice, a.seed)?;
+            let size = a.render_size.unwrap_or(p.input_hw().1);
+            (Box::new(p), size, m.display().to_string())
+        }
+        (None, Some(t)) => {
+            let p = TeacherPolicy::new(teacher::by_name(t, task)?, a.choice, a.seed);
+            (Box::new(p), a.render_size.unwrap_or(64), t.clone())
+        }
+        _ => bail!("give exactly one of --model FILE.odm or --teacher oracle|random|walker"),
+    };
+    let r = run_eval(policy.as_mut(), task, a.episodes, a.seed, &look, size)?;
+    println!(
+        "{} {}: {:.2} ± {:.2} over {} episodes (seed {}, min {:.1}, max {:.1})",
+        task.name(),
+        r.policy,
+        r.reward.mean,
+        r.reward.std,
+        r.reward.n,
+        a.seed,
+        r.reward.min,
+        r.reward.max
+    );
+    if let Some(p) = &a.json {
+        std::fs::write(p, serde_json::to_string_pretty(&report_json(&r, &model))?)
+            .with_context(|| format!("writing {}", p.display()))?;
+    }
+    Ok(())
+}
+
+/// `omnidrive pipeline`.
+#[derive(Args, Debug)]
+pub struct PipelineArgs {
+    /// CI size: 2 episodes per task, 1 epoch, 2 evaluation episodes, then sanity checks.
+    #[arg(long)]
+    pub quick: bool,
+    /// Output folder (datasets, stages, forgetting matrix); must not hold datasets yet.
+    #[arg(long, default_value = "out/pipeline")]
+    pub out: PathBuf,
+    /// Dataset episodes per task (default 20; quick 2).
+    #[arg(long)]
+    pub episodes: Option<u32>,
+    /// Distillation epochs of the final stage (default 8; quick 1).
+    #[arg(long)]
+    pub epochs: Option<u32>,
+    /// Epochs of the earlier stages (students 1..2, only used for the forgetting matrix);
+    /// default: --epochs.
+    #[arg(long)]
+    pub early_epochs: Option<u32>,
+    /// Evaluation episodes per policy and task (default 20; quick 2).
+    #[arg(long)]
+    pub eval_episodes: Option<usize>,
+    /// Student input size (square).
+    #[arg(long, default_value_t = 64)]
+    pub size: u32,
+    /// Seed of datasets (task i's episodes start at 1000·(i+1)·(seed+1)), training and evaluation.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// How dataset actions are chosen: on-policy (the teacher drives), walker, random.
+    #[arg(long, default_value = "on-policy")]
+    pub sampling: String,
+    /// Distillation loss: rlsrl (robotics-rl-srl's), rlsrl-plain, kl.
+    #[arg(long, default_value = "rlsrl")]
+    pub loss: String,
+    /// Render with robotics-rl-srl's images from this folder.
+    #[arg(long)]
+    pub assets: Option<PathBuf>,
+    /// Python with the omnidrive package (default: $OMNIDRIVE_PYTHON, then .venv/bin/python
+    /// of the first ancestor folder that has one, then python3).
+    #[arg(long)]
+    pub python: Option<PathBuf>,
+    /// Resume after an interruption: reuse datasets and compiled stages already in OUT.
+    #[arg(long)]
+    pub resume: bool,
+}
+
+struct Sizes {
+    episodes: u32,
+    epochs: u32,
+    early_epochs: u32,
+    eval_episodes: usize,
+}
+
+impl PipelineArgs {
+    fn sizes(&self) -> Sizes {
+        let (e, p, v) = if self.quick { (2, 1, 2) } else { (20, 8, 20) };
+        let epochs = self.epochs.unwrap_or(p);
+        Sizes {
+            episodes: self.episodes.unwrap_or(e),
+            epochs,
+            early_epochs: self.early_epochs.unwrap_or(epochs),
+            eval_episodes: self.eval_episodes.unwrap_or(v),
+        }
+    }
+}
+
+/// The Python interpreter that has `omnidrive.distill`.
+fn python(explicit: &Option<PathBuf>) -> PathBuf {
+    if let Some(p) = explicit {
+        return p.clone();
+    }
+    if let Some(p) = std::env::var_os("OMNIDRIVE_PYTHON") {
+        return PathBuf::from(p);
+    }
+    let mut dir = std::env::current_dir().ok();
+    while let Some(d) = dir {
+        let cand = d.join(".venv/bin/python");
+        if cand.exists() {
+            return cand;
+        }
+        dir = d.parent().map(Path::to_path_buf);
+    }
+    PathBuf::from("python3")
+}
+
+fn run_cmd(mut c: Command, what: &str) -> Result<()> {
+    let status = c
+        .status()
+        .with_context(|| format!("{what}: cannot start {:?}", c.get_program()))?;
+    ensure!(
+        status.success(),
+        "{what} failed ({status}); its output is above"
+    );
+    Ok(())
+}
+
+fn dataset_bar(total: u64, label: &str) -> ProgressBar {
+    let pb = ProgressBar::new(total);
+    pb.set_style(
+        ProgressStyle::with_template(
+            "{prefix:>28} [{bar:30}] {pos}/{len} steps ({elapsed}, eta {eta})",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar())
+        .progress_chars("=> "),
+    );
+    pb.set_prefix(label.to_string());
+    pb
+}
+
+/// Checks what the quick pipeline promises: files present, losses finite, blobs load,
+/// evaluations ran every episode with finite rewards.
+fn sanity(out: &Path, stages: &[PathBuf], m: &Matrix, eval_episodes: usize) -> Result<()> {
+    for s in stages {
+        for f in [
+            "student.pt",
+            "student.onnx",
+            "student.odm",
+            "loss_curve.png",
+            "train_log.json",
+        ] {
+            let p = s.join(f);
+            let len = std::fs::metadata(&p)
+                .with_context(|| format!("sanity: {} missing", p.display()))?
+                .len();
+            ensure!(len > 0, "sanity: {} is empty", p.display());
+        }
+        let log: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(s.join("train_log.json"))?)?;
+        let hist = log["history"]
+            .as_array()
+            .context("sanity: train_log.json has no history")?;
+        ensure!(!hist.is_empty(), "sanity: no epoch in {}", s.display());
+        for h in hist {
+            for k in ["train_loss", "val_loss"] {
+                let v = h[k]
+                    .as_f64()
+                    .with_context(|| format!("sanity: {k} missing in {}", s.display()))?;
+                ensure!(
+                    v.is_finite() && v >= 0.0,
+                    "sanity: {k} = {v} in {}",
+                    s.display()
+                );
+            }
+        }
+        RuntimePolicy::load(&s.join("student.odm"), Choice::Argmax, 0)?;
+    }
+    for f in ["forgetting.json", "forgetting.md", "forgetting.png"] {
+        ensure!(
+            out.join(f).exists(),
+            "sanity: {} missing",
+            out.join(f).display()
+        );
+    }
+    ensure!(
+        m.rows.len() == stages.len() + 1,
+        "sanity: forgetting matrix has {} rows",
+        m.rows.len()
+    );
+    for r in &m.rows {
+        for t in &m.tasks {
+            let c = r
+                .results
+                .get(t)
+                .with_context(|| format!("sanity: {} not evaluated on {t}", r.name))?;
+            ensure!(
+                c.episodes == eval_episodes && c.mean.is_finite(),
+                "sanity: {} on {t}: {c:?}",
+                r.name
+            );
+        }
+    }
+    Ok(())
+}
+
+/// `omnidrive pipeline`: datasets → distillation → export → compile → evaluation.
+pub fn pipeline(a: &PipelineArgs) -> Result<()> {
+    let t_all = Instant::now();
+    let sz = a.sizes();
+    let tasks = Task::PAPER;
+    let mode: SamplingMode = a.sampling.parse()?;
+    let look = look(&a.assets)?;
+    let py = python(&a.python);
+    let exe =
+        std::env::current_exe().context("locating the omnidrive binary for `omnidrive compile`")?;
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    println!(
+        "pipeline: {} · {} episodes/task ({}) · {} epochs · {}x{} student · {} eval episodes · seed {} · out {}",
+        if a.quick { "quick" } else { "full" },
+        sz.episodes,
+        a.sampling,
+        sz.epochs,
+        a.size,
+        a.size,
+        sz.eval_episodes,
+        a.seed,
+        a.out.display()
+    );
+    let mut datasets = Vec::new();
+    let mut stages = Vec::new();
+    let mut timings = serde_json::Map::new();
+    for (i, task) in tasks.iter().enumerate() {
+        let n = i + 1;
+        // 1. the dataset of task i, recorded with its teacher
+        let ds = a
+            .out
+            .join("datasets")
+            .join(format!("omnirobot_{}", task.name().to_ascii_lowercase()));
+        let t0 = Instant::now();
+        if a.resume && ds.join("preprocessed_data.npz").exists() {
+            println!("stage {n}/3: reusing dataset {}", ds.display());
+        } else {
+            let seed = 1000 * (i as u64 + 1) * (a.seed + 1);
+            let mut cfg = DatasetConfig::new(&ds, *task, sz.episodes, seed);
+            cfg.mode = mode;
+            cfg.render = RenderConfig::new(a.size, a.size);
+            let total = sz.episodes as u64 * u64::from(EnvConfig::new(*task).max_steps);
+            let pb = dataset_bar(total, &format!("stage {n}/3 dataset {}", task.name()));
+            let s = write_dataset(&cfg, &look, &mut |done, _| pb.set_position(done))?;
+            pb.finish_and_clear();
+            println!(
+                "stage {n}/3: dataset {} ({} frames, {} episodes, teacher mean reward {:.1})",
+                ds.display(),
+                s.rows,
+                s.episodes,
+                s.mean_reward
+            );
+        }
+        timings.insert(
+            format!("dataset_{}_s", task.name()),
+            t0.elapsed().as_secs_f64().into(),
+        );
+        datasets.push(ds);
+        // 2. distil D_1 ∪ … ∪ D_i
+        let stage = a.out.join(format!("stage{n}"));
+        if a.resume && stage.join("student.odm").exists() && stage.join("train_log.json").exists() {
+            println!(
+                "stage {n}/3: reusing {}",
+                stage.join("student.odm").display()
+            );
+            stages.push(stage);
+            continue;
+        }
+        let t0 = Instant::now();
+        let mut c = Command::new(&py);
+        c.args(["-m", "omnidrive.distill", "train", "--out"])
+            .arg(&stage)
+            .arg("--data")
+            .args(&datasets);
+        let epochs = if n == tasks.len() {
+            sz.epochs
+        } else {
+            sz.early_epochs
+        };
+        c.args([
+            "--size",
+            &a.size.to_string(),
+            "--epochs",
+            &epochs.to_string(),
+            "--seed",
+            &a.seed.to_string(),
+            "--loss",
+            &a.loss,
+        ]);
+        println!(
+            "stage {n}/3: distilling {} into {}",
+            datasets
+                .iter()
+                .map(|d| d.display().to_string())
+                .collect::<Vec<_>>()
+                .join(" + "),
+            stage.display()
+        );
+        run_cmd(c, "distillation (python -m omnidrive.distill train)")?;
+        timings.insert(
+            format!("train_stage{n}_s"),
+            t0.elapsed().as_secs_f64().into(),
+        );
+        // 3. compile the ONNX export into a runtime blob
+        let mut c = Command::new(&exe);
+        c.arg("compile")
+            .arg(stage.join("student.onnx"))
+            .arg("-o")
+            .arg(stage.join("student.odm"));
+        run_cmd(c, "omnidrive compile")?;
+        stages.push(stage);
+    }
+    // 4. every student and the teacher on every task, in the runtime
+    let t0 = Instant::now();
+    let mut m = Matrix::new(&["TR", "TC", "TE"]);
+    for (i, s) in stages.iter().enumerate() {
+        let name = format!(
+            "student after stage {} ({})",
+            i + 1,
+            tasks[..=i]
+                .iter()
+                .map(|t| t.name())
+                .collect::<Vec<_>>()
+                .join("+")
+        );
+        for task in tasks {
+            let mut p = RuntimePolicy::load(&s.join("student.odm"), Choice::Argmax, a.seed)?
+                .named(format!("student {}", i + 1));
+            let r = run_eval(&mut p, task, sz.eval_episodes, a.seed, &look, a.size)?;
+            println!(
+                "eval: {name} on {}: {:.1} ± {:.1}",
+                task.name(),
+                r.reward.mean,
+                r.reward.std
+            );
+            m.put(&name, task.name(), &r);
+        }
+    }
+    for task in tasks {
+        let mut p = TeacherPolicy::new(teacher::by_name("oracle", task)?, Choice::Argmax, a.seed);
+        let r = run_eval(&mut p, task, sz.eval_episodes, a.seed, &look, a.size)?;
+        println!(
+            "eval: teacher (oracle) on {}: {:.1} ± {:.1}",
+            task.name(),
+            r.reward.mean,
+            r.reward.std
+        );
+        m.put("teacher (oracle)", task.name(), &r);
+    }
+    m.set_teacher("teacher (oracle)");
+    timings.insert("eval_s".into(), t0.elapsed().as_secs_f64().into());
+    timings.insert("total_s".into(), t_all.elapsed().as_secs_f64().into());
+    m.meta
+        .insert("episodes_per_task".into(), sz.episodes.into());
+    m.meta.insert("epochs".into(), sz.epochs.into());
+    m.meta.insert("early_epochs".into(), sz.early_epochs.into());
+    m.meta
+        .insert("eval_episodes".into(), sz.eval_episodes.into());
+    m.meta.insert("seed".into(), a.seed.into());
+    m.meta.insert("size".into(), a.size.into());
+    m.meta.insert("sampling".into(), a.sampling.clone().into());
+    m.meta.insert("loss".into(), a.loss.clone().into());
+    m.meta.insert(
+        "look".into(),
+        a.assets
+            .as_ref()
+            .map(|p| p.display().to_string())
+            .unwrap_or_else(|| "procedural".into())
+            .into(),
+    );
+    m.meta.insert("timings".into(), timings.into());
+    let json_path = a.out.join("forgetting.json");
+    std::fs::write(&json_path, serde_json::to_string_pretty(&m.to_json())?)
+        .with_context(|| format!("writing {}", json_path.display()))?;
+    let md = m.to_markdown();
+    std::fs::write(a.out.join("forgetting.md"), &md)?;
+    let mut c = Command::new(&py);
+    c.args(["-m", "omnidrive.distill", "bars"])
+        .arg(&json_path)
+        .arg("-o")
+        .arg(a.out.join("forgetting.png"));
+    run_cmd(c, "bar chart (python -m omnidrive.distill bars)")?;
+    println!("\n{md}");
+    if a.quick {
+        sanity(&a.out, &stages, &m, sz.eval_episodes)?;
+        println!("pipeline --quick: all outputs present and sane");
+    }
+    println!(
+        "pipeline: done in {:.0} s; results in {}",
+        t_all.elapsed().as_secs_f64(),
+        a.out.display()
+    );
+    Ok(())
+}
