@@ -6,6 +6,7 @@
 #![warn(missing_docs)]
 
 pub mod arena;
+pub mod can;
 pub mod dataset;
 pub mod env;
 pub mod episode;

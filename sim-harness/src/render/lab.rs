@@ -94,6 +94,36 @@ impl LabTables {
     }
 }
 
+/// Converts whole planes of encoded LAB to RGB8 with per-channel gains, in two passes:
+/// a branch-free arithmetic pass the compiler vectorises (LAB → linear RGB, clamped to
+/// 0..1) into `lin`, then the gamma table lookups. Same result as [`LabTables::lab8_to_rgb`].
+pub fn planes_to_rgb(t: &LabTables, l: &[f32], a: &[f32], b: &[f32], gain: [f32; 3], lin: &mut [f32], out: &mut [u8]) {
+    let n = l.len();
+    debug_assert!(a.len() == n && b.len() == n && lin.len() == 3 * n && out.len() == 3 * n);
+    let k = 3.0 * DELTA * DELTA;
+    let finv = |t: f32| {
+        let c = t * t * t;
+        let s = k * (t - 4.0 / 29.0);
+        if t > DELTA { c } else { s }
+    };
+    let bins = GAMMA_BINS as f32;
+    for i in 0..n {
+        let l8 = (l[i] * gain[0]).clamp(0.0, 255.0);
+        let a8 = (a[i] * gain[1]).clamp(0.0, 255.0);
+        let b8 = (b[i] * gain[2]).clamp(0.0, 255.0);
+        let fy = (l8 * (100.0 / 255.0) + 16.0) / 116.0;
+        let x = XN * finv(fy + (a8 - 128.0) / 500.0);
+        let y = finv(fy);
+        let z = ZN * finv(fy - (b8 - 128.0) / 200.0);
+        lin[3 * i] = (3.240479 * x - 1.53715 * y - 0.498535 * z).clamp(0.0, 1.0) * bins + 0.5;
+        lin[3 * i + 1] = (-0.969256 * x + 1.875991 * y + 0.041556 * z).clamp(0.0, 1.0) * bins + 0.5;
+        lin[3 * i + 2] = (0.055648 * x - 0.204043 * y + 1.057311 * z).clamp(0.0, 1.0) * bins + 0.5;
+    }
+    for (o, v) in out.iter_mut().zip(lin.iter()) {
+        *o = t.to_srgb[(*v as usize).min(GAMMA_BINS)];
+    }
+}
+
 fn lab8_from_linear(r: f32, g: f32, b: f32) -> [f32; 3] {
     let x = (0.412453 * r + 0.357580 * g + 0.180423 * b) / XN;
     let y = 0.212671 * r + 0.715160 * g + 0.072169 * b;
@@ -125,6 +155,23 @@ mod tests {
             }
         }
         assert!(worst <= 1, "worst round-trip error {worst}");
+    }
+
+    #[test]
+    fn planes_match_per_pixel_conversion() {
+        let t = LabTables::new();
+        let px: Vec<[f32; 3]> = (0..500).map(|i| t.rgb_to_lab8([(i * 7 % 256) as u8, (i * 13 % 256) as u8, (i * 29 % 256) as u8])).collect();
+        let (l, a, b): (Vec<f32>, Vec<f32>, Vec<f32>) = (px.iter().map(|p| p[0]).collect(), px.iter().map(|p| p[1]).collect(), px.iter().map(|p| p[2]).collect());
+        let gain = [1.04, 0.97, 1.02];
+        let mut lin = vec![0.0; 1500];
+        let mut out = vec![0u8; 1500];
+        planes_to_rgb(&t, &l, &a, &b, gain, &mut lin, &mut out);
+        for (i, p) in px.iter().enumerate() {
+            let e = t.lab8_to_rgb(*p, gain);
+            for c in 0..3 {
+                assert!((e[c] as i32 - out[3 * i + c] as i32).abs() <= 1, "pixel {i}: {e:?} vs {:?}", &out[3 * i..3 * i + 3]);
+            }
+        }
     }
 
     #[test]

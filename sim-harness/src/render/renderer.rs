@@ -122,11 +122,16 @@ pub struct Renderer {
     sx: f64,
     sy: f64,
     bg_rgb: Vec<f32>,
-    bg_lab: Vec<[f32; 3]>,
     markers: Vec<Prefiltered>,
     lab: LabTables,
     scratch_rgb: Vec<f32>,
-    scratch_lab: Vec<[f32; 3]>,
+    scratch_l: Vec<f32>,
+    scratch_a: Vec<f32>,
+    scratch_b: Vec<f32>,
+    bg_l: Vec<f32>,
+    bg_a: Vec<f32>,
+    bg_b: Vec<f32>,
+    lin: Vec<f32>,
     stamp: Vec<u32>,
     touched: Vec<usize>,
     frame_no: u32,
@@ -173,11 +178,16 @@ impl Renderer {
             sx,
             sy,
             bg_rgb: bg.data,
-            bg_lab,
+            bg_l: bg_lab.iter().map(|p| p[0]).collect(),
+            bg_a: bg_lab.iter().map(|p| p[1]).collect(),
+            bg_b: bg_lab.iter().map(|p| p[2]).collect(),
             markers,
             lab,
             scratch_rgb: vec![0.0; n * 3],
-            scratch_lab: vec![[0.0; 3]; n],
+            scratch_l: vec![0.0; n],
+            scratch_a: vec![0.0; n],
+            scratch_b: vec![0.0; n],
+            lin: vec![0.0; n * 3],
             stamp: vec![0; n],
             touched: Vec::with_capacity(4096),
             frame_no: 0,
@@ -214,20 +224,23 @@ impl Renderer {
         }
         self.touched.clear();
         self.scratch_rgb.copy_from_slice(&self.bg_rgb);
-        self.scratch_lab.copy_from_slice(&self.bg_lab);
+        self.scratch_l.copy_from_slice(&self.bg_l);
+        self.scratch_a.copy_from_slice(&self.bg_a);
+        self.scratch_b.copy_from_slice(&self.bg_b);
         // Target first, robot on top (the original pastes the robot last).
         self.composite(scene.object_kind, scene.object, scene.object_yaw, scene.object_scale, rng);
         self.composite(MarkerKind::Robot, scene.robot, scene.robot_yaw, 1.0, rng);
         for &i in &self.touched {
             let p = &self.scratch_rgb[i * 3..i * 3 + 3];
             let q = [p[0].round().clamp(0.0, 255.0) as u8, p[1].round().clamp(0.0, 255.0) as u8, p[2].round().clamp(0.0, 255.0) as u8];
-            self.scratch_lab[i] = self.lab.rgb_to_lab8(q);
+            let lab = self.lab.rgb_to_lab8(q);
+            self.scratch_l[i] = lab[0];
+            self.scratch_a[i] = lab[1];
+            self.scratch_b[i] = lab[2];
         }
         let s = self.cfg.lab_noise_std;
         let gain = [1.0 + rng.normal_f32() * s, 1.0 + rng.normal_f32() * s, 1.0 + rng.normal_f32() * s];
-        for (px, lab) in out.data.chunks_exact_mut(3).zip(self.scratch_lab.iter()) {
-            px.copy_from_slice(&self.lab.lab8_to_rgb(*lab, gain));
-        }
+        super::lab::planes_to_rgb(&self.lab, &self.scratch_l, &self.scratch_a, &self.scratch_b, gain, &mut self.lin, &mut out.data);
     }
 
     fn composite(&mut self, kind: MarkerKind, pos: Point2, yaw: f64, scale: f64, rng: &mut SimRng) {
