@@ -25,6 +25,7 @@ pub mod ir;
 pub mod metadata;
 pub mod passes;
 pub mod proto;
+pub mod ort;
 pub mod reference;
 pub mod run;
 pub mod frames;

@@ -16,8 +16,9 @@ use std::process::Command;
 use std::time::Instant;
 
 use omnidrive_onnx::frames::noise_frames;
+use omnidrive_onnx::ort::{onnx_inputs, run_ort_script, write_inputs_npy};
+#[cfg(feature = "tract")]
 use omnidrive_onnx::tract_ref::TractModel;
-use omnidrive_onnx::verify::{onnx_inputs, run_ort_script, write_inputs_npy};
 use omnidrive_onnx::{CompileOptions, compile_file};
 use omnidrive_runtime::{Isa, Model};
 
@@ -31,7 +32,10 @@ struct Stats {
 
 fn stats(mut t: Vec<f64>) -> Stats {
     t.sort_by(f64::total_cmp);
-    Stats { median_s: t[t.len() / 2], min_s: t[0] }
+    Stats {
+        median_s: t[t.len() / 2],
+        min_s: t[0],
+    }
 }
 
 fn time_n(iters: usize, mut f: impl FnMut() -> Res<()>) -> Res<Stats> {
@@ -72,7 +76,10 @@ struct Row {
 }
 
 fn main() -> Res<()> {
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).parent().ok_or("no workspace")?.to_path_buf();
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .ok_or("no workspace")?
+        .to_path_buf();
     let mut python = root.join(".venv/bin/python");
     let mut iters = 200usize;
     let mut models: Vec<PathBuf> = Vec::new();
@@ -94,25 +101,51 @@ fn main() -> Res<()> {
         let discorl = root.join("../shared/discorl/distillation_model.pkl");
         if discorl.exists() {
             let p = dir.join("discorl_224.onnx");
-            export(&python, &root, &["--pickle", discorl.to_str().ok_or("path")?, "--input-norm", "raw255"], &p)?;
+            export(
+                &python,
+                &root,
+                &[
+                    "--pickle",
+                    discorl.to_str().ok_or("path")?,
+                    "--input-norm",
+                    "raw255",
+                ],
+                &p,
+            )?;
             models.push(p);
         } else {
             println!("note: ../shared/discorl absent: DisCoRL student not benchmarked");
         }
         let p = dir.join("custom_cnn_64.onnx");
-        export(&python, &root, &["--synth", "custom_cnn:64", "--input-norm", "imagenet"], &p)?;
+        export(
+            &python,
+            &root,
+            &["--synth", "custom_cnn:64", "--input-norm", "imagenet"],
+            &p,
+        )?;
         models.push(p);
     }
 
     let isa = Isa::detect();
     let peak = omnidrive_runtime::bench::fma_peak_gflops(isa);
-    println!("single thread; runtime ISA {isa:?}; measured FMA peak {peak:.1} GFLOP/s; {iters} timed runs each");
+    println!(
+        "single thread; runtime ISA {isa:?}; measured FMA peak {peak:.1} GFLOP/s; {iters} timed runs each"
+    );
     let mut rows = Vec::new();
     for onnx in &models {
-        let name = onnx.file_stem().and_then(|s| s.to_str()).unwrap_or("?").to_string();
+        let name = onnx
+            .file_stem()
+            .and_then(|s| s.to_str())
+            .unwrap_or("?")
+            .to_string();
         let c = compile_file(onnx, &CompileOptions::default())?;
         let macs = c.report.macs;
-        eprintln!("{name}: {:.1} M MACs, arena {} B, blob {} B", macs as f64 / 1e6, c.report.arena_bytes, c.report.blob_bytes);
+        eprintln!(
+            "{name}: {:.1} M MACs, arena {} B, blob {} B",
+            macs as f64 / 1e6,
+            c.report.arena_bytes,
+            c.report.blob_bytes
+        );
         let l = c.optimised.layout;
         let frames = noise_frames(l.image_height as usize, l.image_width as usize, 1, 9);
 
@@ -122,17 +155,33 @@ fn main() -> Res<()> {
         let mut arena = vec![0f32; model.required_arena_len()];
         let f = &frames[0];
         let frame = omnidrive_runtime::Frame::rgb8(&f.rgb, f.width, f.height);
-        model.preprocess(&frame, &mut arena).map_err(|e| e.to_string())?;
+        model
+            .preprocess(&frame, &mut arena)
+            .map_err(|e| e.to_string())?;
         let s = time_n(iters, || {
-            std::hint::black_box(model.run_with_isa(isa, &mut arena).map_err(|e| e.to_string())?);
+            std::hint::black_box(
+                model
+                    .run_with_isa(isa, &mut arena)
+                    .map_err(|e| e.to_string())?,
+            );
             Ok(())
         })?;
-        rows.push(Row { model: name.clone(), engine: "omnidrive", s, macs });
+        rows.push(Row {
+            model: name.clone(),
+            engine: "omnidrive",
+            s,
+            macs,
+        });
         let s = time_n(iters, || {
             std::hint::black_box(model.infer(&frame, &mut arena).map_err(|e| e.to_string())?);
             Ok(())
         })?;
-        rows.push(Row { model: name.clone(), engine: "omnidrive+pre", s, macs });
+        rows.push(Row {
+            model: name.clone(),
+            engine: "omnidrive+pre",
+            s,
+            macs,
+        });
 
         // onnxruntime, in the venv.
         let (dims, data) = onnx_inputs(&c, &frames)?;
@@ -147,23 +196,44 @@ fn main() -> Res<()> {
             .split(',')
             .map(|v| v.trim().parse::<f64>())
             .collect::<Result<_, _>>()?;
-        rows.push(Row { model: name.clone(), engine: "onnxruntime", s: stats(secs), macs });
+        rows.push(Row {
+            model: name.clone(),
+            engine: "onnxruntime",
+            s: stats(secs),
+            macs,
+        });
 
         // tract.
-        let t = TractModel::load(onnx)?;
-        let mut st = t.state()?;
-        let s = time_n(iters, || {
-            std::hint::black_box(st.run(&dims, &data)?);
-            Ok(())
-        })?;
-        rows.push(Row { model: name.clone(), engine: "tract", s, macs });
+        #[cfg(feature = "tract")]
+        {
+            let t = TractModel::load(onnx)?;
+            let mut st = t.state()?;
+            let s = time_n(iters, || {
+                std::hint::black_box(st.run(&dims, &data)?);
+                Ok(())
+            })?;
+            rows.push(Row {
+                model: name.clone(),
+                engine: "tract",
+                s,
+                macs,
+            });
+        }
+        #[cfg(not(feature = "tract"))]
+        eprintln!("(tract column: build with --features bench,tract)");
     }
 
     println!();
-    println!("| model | engine | median ms | min ms | vs onnxruntime (median) | GFLOP/s | % of FMA peak |");
+    println!(
+        "| model | engine | median ms | min ms | vs onnxruntime (median) | GFLOP/s | % of FMA peak |"
+    );
     println!("|---|---|---:|---:|---:|---:|---:|");
     for r in &rows {
-        let ort = rows.iter().find(|o| o.model == r.model && o.engine == "onnxruntime").map(|o| o.s.median_s).unwrap_or(f64::NAN);
+        let ort = rows
+            .iter()
+            .find(|o| o.model == r.model && o.engine == "onnxruntime")
+            .map(|o| o.s.median_s)
+            .unwrap_or(f64::NAN);
         let gf = 2.0 * r.macs as f64 / r.s.median_s / 1e9;
         println!(
             "| {} | {} | {:.3} | {:.3} | {:.2}x | {:.1} | {:.1} % |",
