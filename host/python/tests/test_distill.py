@@ -217,3 +217,29 @@ def test_cli_bars_draws_the_forgetting_matrix(tmp_path):
 def test_cli_reports_dataset_errors_with_exit_code_2(tmp_path, capsys):
     assert cli_main(["train", "--data", str(tmp_path / "missing"), "--out", str(tmp_path / "o")]) == 2
     assert "not a folder" in capsys.readouterr().err
+
+
+def test_model_card_reads_the_pipeline_outputs(tmp_path):
+    from omnidrive.distill.card import model_card
+
+    tasks = ["TR", "TC", "TE"]
+    rows = [{"name": "student after stage 3 (TR+TC+TE)", "is_teacher": False,
+             "results": {t: {"mean": 90.0, "std": 3.0, "episodes": 20, "fraction_of_teacher": 0.9}
+                         for t in tasks}},
+            {"name": "teacher (oracle)", "is_teacher": True,
+             "results": {t: {"mean": 100.0, "std": 1.0, "episodes": 20, "fraction_of_teacher": 1.0}
+                         for t in tasks}}]
+    meta = {"episodes_per_task": 10, "sampling": "on-policy", "look": "procedural", "eval_episodes": 20,
+            "seed": 0, "early_epochs": 1, "timings": {"train_stage3_s": 100.0, "total_s": 300.0}}
+    (tmp_path / "forgetting.json").write_text(json.dumps({"tasks": tasks, "rows": rows, "meta": meta}))
+    (tmp_path / "forgetting.md").write_text("| policy | TR |\n")
+    (tmp_path / "stage3").mkdir()
+    log = {"config": TrainConfig(epochs=2).__dict__, "sources": ["a", "b", "c"], "n_frames": 7530,
+           "n_val": 1506, "best_epoch": 2, "best_val_loss": 0.01, "seconds": 90.0,
+           "history": [{"epoch": 1, "train_loss": 0.1, "val_loss": 0.05, "val_agreement": 0.8},
+                       {"epoch": 2, "train_loss": 0.05, "val_loss": 0.01, "val_agreement": 0.9}]}
+    (tmp_path / "stage3" / "train_log.json").write_text(json.dumps(log))
+    card = model_card(tmp_path, "omnidrive pipeline --seed 0")
+    assert "| TR | 90.0 ± 3.0 | 100.0 ± 1.0 | 90.0 % |" in card
+    assert "| 2 | 0.05000 | 0.01000 | 90.0 % |" in card
+    assert "omnidrive pipeline --seed 0" in card and "7530 frames" in card

@@ -47,6 +47,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "loaded machine, where 2 threads oversubscribe and run 5x slower)")
     t.add_argument("--no-progress", action="store_true", help="no progress bars")
     t.add_argument("--no-export", action="store_true", help="skip the ONNX export")
+    c = sub.add_parser("card", help="MODEL_CARD.md from an `omnidrive pipeline` output folder")
+    c.add_argument("run", type=Path)
+    c.add_argument("-o", "--output", type=Path, required=True)
+    c.add_argument("--command", required=True, help="the command that produced the run")
     b = sub.add_parser("bars", help="bar chart PNG of a forgetting-matrix JSON")
     b.add_argument("matrix", type=Path)
     b.add_argument("-o", "--output", type=Path, required=True)
@@ -123,6 +127,12 @@ def main(argv: Optional[List[str]] = None) -> int:
 
     args = build_parser().parse_args(argv)
     try:
+        if args.cmd == "card":
+            from .card import model_card
+
+            args.output.write_text(model_card(args.run, args.command))
+            print(f"wrote {args.output}")
+            return 0
         return cmd_train(args) if args.cmd == "train" else cmd_bars(args)
     except (DatasetError, TrainError) as e:
         print(f"error: {e}", file=sys.stderr)
