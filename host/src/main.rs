@@ -1,6 +1,8 @@
 //! `omnidrive`: the operator's command line.
 use clap::{Parser, Subcommand};
 
+mod cmd_demo;
+mod cmd_hil;
 mod cmd_model;
 
 /// Put a learned DisCoRL policy on a 3-wheel omni robot: compile, drive, test.
@@ -19,6 +21,10 @@ enum Command {
     Inspect(cmd_model::InspectArgs),
     /// Runtime vs tract vs onnxruntime on frames (needs `--features verify`).
     Verify(cmd_model::VerifyArgs),
+    /// Run the bundled student on the built-in simulator through the firmware control loop.
+    Demo(cmd_demo::DemoArgs),
+    /// HIL scenario runner: fault scenarios (stop latency, virtual ms) and task episodes.
+    Hil(cmd_hil::HilArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -31,5 +37,7 @@ fn main() -> anyhow::Result<()> {
         Command::Compile(a) => cmd_model::compile(&a),
         Command::Inspect(a) => cmd_model::inspect(&a),
         Command::Verify(a) => cmd_model::verify(&a),
+        Command::Demo(a) => cmd_demo::demo(&a),
+        Command::Hil(a) => cmd_hil::hil(&a),
     }
 }

@@ -12,6 +12,7 @@ pub mod env;
 pub mod episode;
 pub mod error;
 pub mod eval;
+pub mod hil;
 pub mod render;
 pub mod npy_text;
 pub mod rng;

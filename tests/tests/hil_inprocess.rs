@@ -1,0 +1,171 @@
+//! The HIL scenarios in-process (no VM, no SocketCAN): the firmware's own main loop
+//! (`Runner` + `ControlLoop` + supervisor + model policy) on an in-process CAN bus against
+//! the HIL simulator (virtual ODrive axes, physical robot, tasks), lockstep virtual time.
+//! The same scenarios run against the firmware binary on vcan0 in scripts/test.d/70-hil-vm.sh.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use omnidrive_sim::Task;
+use omnidrive_sim::hil::episode::{Driver, EpisodeOptions, TickChecks, arm};
+use omnidrive_sim::hil::firmware::config::Config;
+use omnidrive_sim::hil::firmware::model::{ModelPolicy, verify};
+use omnidrive_sim::hil::firmware::transport::inproc::BusEndpoint;
+use omnidrive_sim::hil::link::{InProcessFirmware, in_process};
+use omnidrive_sim::hil::model::placeholder_blob;
+use omnidrive_sim::hil::scenario::{InProcessInjector, Scenario, run_scenario};
+use omnidrive_sim::hil::session::{bounds_for, run_tasks, sim_for};
+use omnidrive_sim::hil::HilSim;
+use omnidrive_sim::teacher::Selection;
+use omnidrive_wheel_control::cansimple::{self, AxisState, Message};
+use omnidrive_wheel_control::protocol::CanFrame;
+use omnidrive_wheel_control::protocol::firmware::FwState;
+
+fn config() -> Config {
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../config/firmware.example.toml");
+    Config::load(&p).expect("example config")
+}
+
+struct Rig<'m> {
+    fw: InProcessFirmware<ModelPolicy<'m>>,
+    sim: HilSim<BusEndpoint>,
+    inj: InProcessInjector,
+}
+
+fn rig<'m>(cfg: &Config, blob: &'m [u8]) -> Rig<'m> {
+    let (info, _) = verify(blob, Path::new("placeholder"), cfg.frames.width, cfg.frames.height).expect("verify");
+    let mut policy = ModelPolicy::new(blob).expect("policy");
+    policy.set_measure_time(false);
+    let r = in_process(cfg, policy, Some(info)).expect("rig");
+    let inj = InProcessInjector::new(r.firmware.bus.clone(), r.foreign_bus);
+    let sim = sim_for(cfg, r.sim_bus).expect("sim");
+    Rig { fw: r.firmware, sim, inj }
+}
+
+#[test]
+fn every_fault_scenario_stops_within_its_bound_in_virtual_time() {
+    let cfg = config();
+    let blob = placeholder_blob().unwrap();
+    let bounds = bounds_for(&cfg);
+    let mut checks = TickChecks::default();
+    let t0 = Instant::now();
+    for s in Scenario::ALL {
+        let mut r = rig(&cfg, &blob);
+        let res = run_scenario(&mut r.sim, &mut r.fw, &mut r.inj, s, &bounds, &mut checks).expect("scenario runs");
+        println!(
+            "{:<15} stop {:?} ms (bound {:?}) still {:?} ms state {:?} latched {} answered {}/{}",
+            s.name(), res.stop_latency_ms, res.bound_ms, res.robot_still_ms, res.final_state, res.latched, res.ticks_answered, res.ticks_after
+        );
+        assert!(res.supported);
+        assert_eq!(res.verdict, Ok(()), "{}: {res:?}", s.name());
+        let stats = r.fw.runner.stats();
+        match s {
+            // One tick (10 ms) is the fastest possible answer; e-stops and bus-off take exactly that.
+            Scenario::ForeignEstop | Scenario::HostEstop | Scenario::BusOff => {
+                assert_eq!(res.stop_latency_ms, Some(10.0));
+                assert_eq!(res.final_state, Some(if s == Scenario::BusOff { FwState::Fault } else { FwState::EStop }));
+            }
+            Scenario::Deadman => {
+                let l = res.stop_latency_ms.unwrap();
+                assert!((150.0..=160.0).contains(&l), "deadman {l}");
+                assert_eq!(r.fw.runner.control.counters().decision_deadman_trips, 1);
+            }
+            Scenario::HeartbeatLoss => {
+                let since = res.since_last_heartbeat_ms.unwrap();
+                // The firmware stamps a frame with its clock before the sync of the tick that carries it (one tick early).
+                assert!((300.0..=310.0).contains(&since), "heartbeat loss {since} ms after the last one");
+                assert_eq!(res.final_state, Some(FwState::Fault));
+            }
+            Scenario::AxisError => {
+                assert!(res.stop_latency_ms.unwrap() <= 110.0);
+                assert_eq!(res.final_state, Some(FwState::Fault));
+            }
+            Scenario::Malformed => {
+                assert!(res.stop_latency_ms.is_none());
+                assert_eq!(res.final_state, Some(FwState::Running));
+                assert!(stats.rx_frames > 0);
+            }
+            Scenario::Flood => {
+                assert!(res.stop_latency_ms.is_none());
+                assert_eq!(res.ticks_answered, res.ticks_after);
+            }
+        }
+    }
+    let wall = t0.elapsed().as_secs_f64();
+    println!("HIL in-process: {} ticks in {wall:.3} s = {:.0} steps/s", checks.ticks, checks.ticks as f64 / wall);
+    assert!(checks.max_fk_error < 1e-5, "FK(setpoints) equals the commanded body velocity: {}", checks.max_fk_error);
+    assert!(checks.running_ticks > 300);
+    assert_eq!(checks.three_setpoint_ticks, checks.running_ticks, "three Set_Input_Vel every running tick");
+}
+
+#[test]
+fn oracle_episodes_score_in_range_through_the_firmware() {
+    let cfg = config();
+    let blob = placeholder_blob().unwrap();
+    let mut r = rig(&cfg, &blob);
+    let mut checks = TickChecks::default();
+    arm(&mut r.sim, &mut r.fw, 300).unwrap();
+    let opts = EpisodeOptions { max_steps: Some(60), ..EpisodeOptions::default() };
+    let mut driver = Driver::Oracle { selection: Selection::Greedy };
+    let t0 = Instant::now();
+    let res = run_tasks(&mut r.sim, &mut r.fw, &Task::PAPER, 1, 3, &mut driver, &opts, &mut checks, |_| {}).unwrap();
+    let wall = t0.elapsed().as_secs_f64();
+    for e in &res {
+        println!("{} seed {}: reward {:.2} steps {} bumps {} ticks {} odom err {:.4}", e.task, e.seed, e.total_reward, e.steps, e.bumps, e.ticks, e.max_odometry_error_m);
+        assert_eq!(e.steps, 60);
+        assert_eq!(e.step_timeouts, 0);
+        assert!(e.max_odometry_error_m < 0.01, "odometry vs truth {}", e.max_odometry_error_m);
+        // Each executed step moved the robot by ~0.1 m along a grid axis.
+        for w in e.robot.windows(2) {
+            let d = w[0].dist(w[1]);
+            assert!(d < 0.105, "step length {d}");
+        }
+    }
+    assert!(res[0].total_reward > 10.0, "TR oracle reaches the target: {}", res[0].total_reward);
+    assert!(res[1].total_reward > 0.0, "TC oracle circles: {}", res[1].total_reward);
+    assert!(res[2].total_reward > -30.0, "TE oracle escapes: {}", res[2].total_reward);
+    assert!(checks.max_fk_error < 1e-5, "{}", checks.max_fk_error);
+    assert!(checks.max_direction_error < 0.05, "steps go along the action: {}", checks.max_direction_error);
+    assert_eq!(checks.three_setpoint_ticks, checks.running_ticks);
+    println!("HIL in-process episodes: {} ticks in {wall:.3} s = {:.0} steps/s", checks.ticks, checks.ticks as f64 / wall);
+}
+
+#[test]
+fn lockstep_episodes_are_repeatable_bit_for_bit() {
+    let cfg = config();
+    let blob = placeholder_blob().unwrap();
+    let run = || {
+        let mut r = rig(&cfg, &blob);
+        let mut checks = TickChecks::default();
+        arm(&mut r.sim, &mut r.fw, 300).unwrap();
+        let opts = EpisodeOptions { max_steps: Some(20), ..EpisodeOptions::default() };
+        let mut d = Driver::Oracle { selection: Selection::Greedy };
+        run_tasks(&mut r.sim, &mut r.fw, &[Task::Reach], 1, 11, &mut d, &opts, &mut checks, |_| {}).unwrap()
+    };
+    assert_eq!(run(), run());
+}
+
+#[test]
+fn shutdown_zeroes_and_idles_every_axis() {
+    let cfg = config();
+    let blob = placeholder_blob().unwrap();
+    let mut r = rig(&cfg, &blob);
+    let mut checks = TickChecks::default();
+    // Driving, then the firmware's SIGTERM path.
+    let _ = run_scenario(&mut r.sim, &mut r.fw, &mut r.inj, Scenario::Malformed, &bounds_for(&cfg), &mut checks).unwrap();
+    assert!(!r.sim.nodes.commanded_stop());
+    r.fw.runner.shutdown();
+    let mut n = 0;
+    use omnidrive_sim::hil::firmware::transport::{RxEvent, Transport};
+    while let Ok(Some(RxEvent::Frame(f))) = r.sim.bus.recv(std::time::Duration::ZERO) {
+        let f: CanFrame = f;
+        if let Ok((_, m)) = cansimple::decode(&f)
+            && matches!(m, Message::SetInputVel { vel: 0.0, .. } | Message::SetAxisState(AxisState::IDLE))
+        {
+            n += 1;
+        }
+        r.sim.nodes.receive(r.sim.now_us(), &f);
+    }
+    assert_eq!(n, 6, "zero velocity + IDLE for three axes");
+    assert!(r.sim.nodes.axes.iter().all(|a| a.state == AxisState::IDLE && a.setpoint == 0.0));
+}
