@@ -243,3 +243,13 @@ def test_model_card_reads_the_pipeline_outputs(tmp_path):
     assert "| TR | 90.0 ± 3.0 | 100.0 ± 1.0 | 90.0 % |" in card
     assert "| 2 | 0.05000 | 0.01000 | 90.0 % |" in card
     assert "omnidrive pipeline --seed 0" in card and "7530 frames" in card
+
+
+def test_training_can_continue_from_saved_weights(tmp_path):
+    d = load([synth_dataset(tmp_path, "init", n_episodes=4, steps=30)], 64, 64, progress=False)
+    cfg = TrainConfig(size=64, epochs=2, seed=0, progress=False)
+    first = train(d, cfg)
+    again = train(d, TrainConfig(size=64, epochs=1, seed=0, progress=False),
+                  init_state=first.model.state_dict())
+    fresh = train(d, TrainConfig(size=64, epochs=1, seed=0, progress=False))
+    assert again.history[0].train_loss < fresh.history[0].train_loss

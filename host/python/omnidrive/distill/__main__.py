@@ -47,6 +47,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "loaded machine, where 2 threads oversubscribe and run 5x slower)")
     t.add_argument("--no-progress", action="store_true", help="no progress bars")
     t.add_argument("--no-export", action="store_true", help="skip the ONNX export")
+    t.add_argument("--init", type=Path, default=None,
+                   help="start from these weights (a student.pt) instead of a fresh student")
     c = sub.add_parser("card", help="MODEL_CARD.md from an `omnidrive pipeline` output folder")
     c.add_argument("run", type=Path)
     c.add_argument("-o", "--output", type=Path, required=True)
@@ -80,11 +82,13 @@ def cmd_train(args: argparse.Namespace) -> int:
               f"val_loss {s.val_loss:.6f} val_agreement {100 * s.val_agreement:.1f} % "
               f"({s.seconds:.1f} s)", flush=True)
 
-    result = train(data, cfg, on_epoch)
+    init = torch.load(args.init, map_location="cpu", weights_only=True) if args.init else None
+    result = train(data, cfg, on_epoch, init_state=init)
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     torch.save(result.model.state_dict(), out / "student.pt")
     log = {"config": cfg.__dict__, "datasets": [str(d) for d in args.data],
+           "init": str(args.init) if args.init else None,
            "sources": data.sources, "n_frames": len(data), "n_episodes": data.n_episodes,
            "load_seconds": t_load, **result.to_json()}
     plots.loss_curve(log["history"], out / "loss_curve.png",

@@ -133,8 +133,10 @@ def evaluate(model: torch.nn.Module, data: DistillData, idx: np.ndarray, cfg: Tr
 
 
 def train(data: DistillData, cfg: TrainConfig,
-          on_epoch: Optional[Callable[[EpochStats], None]] = None) -> TrainResult:
-    """Trains a fresh student on `data`; returns the best-validation student (eval mode)."""
+          on_epoch: Optional[Callable[[EpochStats], None]] = None,
+          init_state: Optional[dict] = None) -> TrainResult:
+    """Trains a student on `data` (fresh, or from `init_state` to continue a run); returns
+    the best-validation student (eval mode)."""
     if cfg.loss not in MODES:
         raise TrainError(f"unknown loss {cfg.loss!r}; use one of {MODES}")
     if data.frames.shape[1:3] != (cfg.size, cfg.size):
@@ -145,6 +147,8 @@ def train(data: DistillData, cfg: TrainConfig,
     torch.set_num_threads(max(1, cfg.threads))
     spec = cfg.spec(data.n_actions)
     model = make_student(cfg.size, data.n_actions, cfg.seed)
+    if init_state is not None:
+        model.load_state_dict(init_state)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     tr_idx, va_idx = split(len(data), cfg.validation, cfg.seed)
     frames = torch.from_numpy(data.frames)
