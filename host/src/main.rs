@@ -4,6 +4,7 @@ use clap::{Parser, Subcommand};
 mod cmd_demo;
 mod cmd_hil;
 mod cmd_model;
+mod cmd_sim;
 
 /// Put a learned DisCoRL policy on a 3-wheel omni robot: compile, drive, test.
 #[derive(Parser, Debug)]
@@ -25,6 +26,8 @@ enum Command {
     Demo(cmd_demo::DemoArgs),
     /// HIL scenario runner: fault scenarios (stop latency, virtual ms) and task episodes.
     Hil(cmd_hil::HilArgs),
+    /// OmniRobot simulator: episodes with a teacher, datasets, merges, sample frames.
+    Sim(cmd_sim::SimArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -39,5 +42,6 @@ fn main() -> anyhow::Result<()> {
         Command::Verify(a) => cmd_model::verify(&a),
         Command::Demo(a) => cmd_demo::demo(&a),
         Command::Hil(a) => cmd_hil::hil(&a),
+        Command::Sim(a) => cmd_sim::run(&a),
     }
 }

@@ -8,6 +8,7 @@
 pub mod arena;
 pub mod can;
 pub mod dataset;
+pub mod drive;
 pub mod env;
 pub mod episode;
 pub mod error;
@@ -15,6 +16,8 @@ pub mod eval;
 pub mod hil;
 pub mod render;
 pub mod npy_text;
+pub mod plot;
+pub mod progress;
 pub mod rng;
 pub mod runner;
 pub mod task;

@@ -1,0 +1,225 @@
+//! `omnidrive sim …`: the OmniRobot simulator from the command line — run episodes with
+//! a teacher (trajectory plot + frame strip PNGs), record datasets in robotics-rl-srl's
+//! layout (progress bar), merge task datasets, write sample frames.
+//!
+//! ```text
+//! omnidrive sim episode --task TC --seed 3 --out /tmp/tc          # reward + PNGs
+//! omnidrive sim dataset --task TR --episodes 50 --out data/tr_oracle [--mode walker] [--assets ../shared/discorl]
+//! omnidrive sim merge --out data/merged data/tr_oracle data/tc_oracle data/te_oracle
+//! omnidrive sim frames --out docs/sim [--assets ../shared/discorl]
+//! ```
+use std::path::PathBuf;
+
+use anyhow::Context;
+use clap::{Args, Subcommand};
+use omnidrive_sim::dataset::{merge_datasets, write_dataset, DatasetConfig, SamplingMode};
+use omnidrive_sim::episode::scene_of;
+use omnidrive_sim::plot::{frame_strip_png, trajectory_png};
+use omnidrive_sim::progress::Progress;
+use omnidrive_sim::rng::SimRng;
+use omnidrive_sim::runner::run_episode;
+use omnidrive_sim::teacher::{self, Selection};
+use omnidrive_sim::{Action, Env, EnvConfig, Look, RenderConfig, Renderer, Task};
+
+/// `omnidrive sim` arguments.
+#[derive(Args, Debug)]
+pub struct SimArgs {
+    #[command(subcommand)]
+    cmd: SimCmd,
+}
+
+#[derive(Subcommand, Debug)]
+enum SimCmd {
+    /// Run seeded episodes with a teacher; print rewards, save trajectory + frame-strip PNGs.
+    Episode(EpisodeArgs),
+    /// Record a dataset (record_%03d/frame%06d.jpg + npz files) with a progress bar.
+    Dataset(DatasetArgs),
+    /// Concatenate task datasets into one (sources listed in dataset_config.json).
+    Merge(MergeArgs),
+    /// Write one sample frame per task (64 and 224 px) in the procedural look and, with
+    /// --assets, in the original look.
+    Frames(FramesArgs),
+}
+
+#[derive(Args, Debug)]
+struct Common {
+    /// Task: TR, TC, TE (paper reward) or TE-late.
+    #[arg(long, default_value = "TR")]
+    task: String,
+    /// Base seed (episode i uses seed + i).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Frame size (square), px.
+    #[arg(long, default_value_t = 224)]
+    size: u32,
+    /// Folder with robotics-rl-srl's back_ground.jpg and marker images (default: procedural look).
+    #[arg(long)]
+    assets: Option<PathBuf>,
+    /// DisCoRL short episodes (TR: 15 contacts, TC: 76 steps).
+    #[arg(long)]
+    short_episodes: bool,
+}
+
+#[derive(Args, Debug)]
+struct EpisodeArgs {
+    #[command(flatten)]
+    common: Common,
+    /// Policy: oracle, random or walker.
+    #[arg(long, default_value = "oracle")]
+    policy: String,
+    /// Episodes to run.
+    #[arg(long, default_value_t = 1)]
+    episodes: u32,
+    /// Sample actions from the teacher's distribution instead of taking the argmax.
+    #[arg(long)]
+    sample: bool,
+    /// Output folder for trajectory_<task>_<seed>.png and frames_<task>_<seed>.png.
+    #[arg(long, default_value = "sim-out")]
+    out: PathBuf,
+}
+
+#[derive(Args, Debug)]
+struct DatasetArgs {
+    #[command(flatten)]
+    common: Common,
+    /// Episodes to record.
+    #[arg(long, default_value_t = 10)]
+    episodes: u32,
+    /// Sampling: on-policy (oracle acts), walker (grid walker acts, oracle labels), random.
+    #[arg(long, default_value = "on-policy")]
+    mode: String,
+    /// Take the oracle's argmax instead of sampling (on-policy mode).
+    #[arg(long)]
+    greedy: bool,
+    /// Dataset folder (its name prefixes images_path); must not exist or be empty.
+    #[arg(long)]
+    out: PathBuf,
+}
+
+#[derive(Args, Debug)]
+struct MergeArgs {
+    /// Merged dataset folder.
+    #[arg(long)]
+    out: PathBuf,
+    /// Source datasets, in order.
+    #[arg(required = true, num_args = 2..)]
+    sources: Vec<PathBuf>,
+}
+
+#[derive(Args, Debug)]
+struct FramesArgs {
+    /// Output folder.
+    #[arg(long, default_value = "docs/sim")]
+    out: PathBuf,
+    /// Also render with the original assets from this folder.
+    #[arg(long)]
+    assets: Option<PathBuf>,
+    /// Seed of the episodes shown.
+    #[arg(long, default_value_t = 7)]
+    seed: u64,
+}
+
+fn look(assets: &Option<PathBuf>) -> anyhow::Result<Look> {
+    Ok(match assets {
+        Some(d) => Look::from_dir(d)?,
+        None => Look::procedural(),
+    })
+}
+
+/// Runs `omnidrive sim …`.
+pub fn run(args: &SimArgs) -> anyhow::Result<()> {
+    match &args.cmd {
+        SimCmd::Episode(a) => episode(a),
+        SimCmd::Dataset(a) => dataset(a),
+        SimCmd::Merge(a) => {
+            let s = merge_datasets(&a.sources, &a.out)?;
+            println!("merged {} datasets: {} episodes, {} rows → {}", a.sources.len(), s.episodes, s.rows, s.dir.display());
+            Ok(())
+        }
+        SimCmd::Frames(a) => frames(a),
+    }
+}
+
+fn episode(a: &EpisodeArgs) -> anyhow::Result<()> {
+    let task: Task = a.common.task.parse()?;
+    let look = look(&a.common.assets)?;
+    let mut renderer = Renderer::new(&look, RenderConfig::new(a.common.size, a.common.size))?;
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let cfg = EnvConfig { short_episodes: a.common.short_episodes, ..EnvConfig::new(task) };
+    let sel = if a.sample { Selection::Sample } else { Selection::Greedy };
+    let mut total = 0.0;
+    for i in 0..a.episodes {
+        let seed = a.common.seed + i as u64;
+        let mut t = teacher::by_name(&a.policy, task)?;
+        let ep = run_episode(cfg, seed, t.as_mut(), sel)?;
+        total += ep.total_reward;
+        println!("{} seed {seed}: reward {:.1} in {} steps ({} bumps)", task, ep.total_reward, ep.steps, ep.bumps);
+        let traj = a.out.join(format!("trajectory_{}_{seed}.png", task.name()));
+        trajectory_png(&traj, task, &ep)?;
+        // frame strip: replay the same episode, keep 6 frames spread over it
+        let mut t = teacher::by_name(&a.policy, task)?;
+        let mut env = Env::new(cfg, seed)?;
+        let mut rng = SimRng::from_seed(seed ^ 0xA5A5_5A5A_0F0F_F0F0);
+        let mut render_rng = SimRng::from_seed(seed).fork(0xF4A3);
+        let keep: Vec<u32> = (0..6).map(|k| k * (ep.steps.saturating_sub(1)) / 5).collect();
+        let mut strip = Vec::new();
+        loop {
+            if keep.contains(&env.steps()) {
+                let mut f = renderer.new_frame();
+                renderer.render(&scene_of(&env, 1.0), &mut render_rng, &mut f);
+                strip.push(f);
+            }
+            if env.is_done() {
+                break;
+            }
+            let p = t.probabilities(&env);
+            let act: Action = teacher::select(&p, sel, &mut rng);
+            env.step(act)?;
+        }
+        let fpath = a.out.join(format!("frames_{}_{seed}.png", task.name()));
+        frame_strip_png(&fpath, &strip)?;
+        println!("  wrote {} and {}", traj.display(), fpath.display());
+    }
+    println!("mean reward over {} episodes: {:.1}", a.episodes, total / a.episodes as f64);
+    Ok(())
+}
+
+fn dataset(a: &DatasetArgs) -> anyhow::Result<()> {
+    let task: Task = a.common.task.parse()?;
+    let mode: SamplingMode = a.mode.parse()?;
+    let look = look(&a.common.assets)?;
+    let cfg = DatasetConfig {
+        mode,
+        render: RenderConfig::new(a.common.size, a.common.size),
+        selection: if a.greedy { Selection::Greedy } else { Selection::Sample },
+        short_episodes: a.common.short_episodes,
+        ..DatasetConfig::new(a.out.clone(), task, a.episodes, a.common.seed)
+    };
+    let bar = Progress::new(format!("{task} {}", a.mode));
+    let s = write_dataset(&cfg, &look, &mut |done, total| bar.update(done, total))?;
+    bar.finish();
+    println!("{}: {} episodes, {} rows, mean episode reward {:.1}", s.dir.display(), s.episodes, s.rows, s.mean_reward);
+    Ok(())
+}
+
+fn frames(a: &FramesArgs) -> anyhow::Result<()> {
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let mut looks = vec![("procedural", Look::procedural())];
+    if a.assets.is_some() {
+        looks.push(("original", look(&a.assets)?));
+    }
+    for (name, look) in &looks {
+        for size in [224u32, 64] {
+            let mut r = Renderer::new(look, RenderConfig::new(size, size))?;
+            for task in Task::PAPER {
+                let env = Env::new(EnvConfig::new(task), a.seed)?;
+                let mut f = r.new_frame();
+                r.render(&scene_of(&env, 1.0), &mut SimRng::from_seed(a.seed), &mut f);
+                let p = a.out.join(format!("{}_{}_{}.png", task.name(), name, size));
+                f.to_image().save(&p).with_context(|| format!("writing {}", p.display()))?;
+                println!("{}", p.display());
+            }
+        }
+    }
+    Ok(())
+}
