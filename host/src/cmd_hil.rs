@@ -273,8 +273,13 @@ pub fn hil(args: &HilArgs) -> Result<()> {
         checks.max_direction_error, checks.mean_tick_wall_us(), checks.max_tick_wall_us
     );
     println!("HIL: {} ticks in {:.2} s = {:.0} steps/s ({:.1}x real time)", checks.ticks, wall, checks.ticks as f64 / wall, checks.ticks as f64 * 0.01 / wall);
-    if checks.running_ticks > 0 && checks.three_setpoint_ticks + 5 < checks.running_ticks {
-        failures.push(format!("{} running ticks without three Set_Input_Vel", checks.running_ticks - checks.three_setpoint_ticks));
+    // In-process every running tick must carry exactly three setpoints. Across processes a
+    // tick that followed an idle (short) wait may see its setpoints one tick late, so up
+    // to 1 % of the ticks may carry 0 or 6: counted and bounded.
+    let missing = checks.running_ticks - checks.three_setpoint_ticks;
+    let allowed = if args.can.is_some() { checks.running_ticks / 100 } else { 0 };
+    if missing > allowed {
+        failures.push(format!("{missing} running ticks without exactly three Set_Input_Vel (allowed {allowed})"));
     }
     if checks.max_fk_error > 1e-4 {
         failures.push(format!("FK of the setpoints differs from the command by {}", checks.max_fk_error));
@@ -327,13 +332,17 @@ fn scenario_external(
     };
     // SIGTERM: zero setpoints + IDLE on the bus, exit 0.
     let status = fw.terminate(Duration::from_secs(20))?;
-    let deadline = Instant::now() + Duration::from_millis(300);
-    while let Some(ev) = sim.bus.recv(deadline.saturating_duration_since(Instant::now()))? {
+    // The shutdown frames may queue behind a flood: read until every axis is idle (or 10 s).
+    let deadline = Instant::now() + Duration::from_secs(10);
+    let all_idle = |sim: &HilSim<_>| sim.nodes.axes.iter().all(|a| a.state == AxisState::IDLE && a.setpoint == 0.0);
+    while !all_idle(&sim)
+        && let Some(ev) = sim.bus.recv(deadline.saturating_duration_since(Instant::now()))?
+    {
         if let omnidrive_sim::hil::firmware::transport::RxEvent::Frame(f) = ev {
             sim.nodes.receive(sim.now_us(), &f);
         }
     }
-    let idle = sim.nodes.axes.iter().all(|a| a.state == AxisState::IDLE && a.setpoint == 0.0);
+    let idle = all_idle(&sim);
     println!("  {:<15} SIGTERM -> exit {status}, axes IDLE with zero setpoint: {idle}; log {}", "", log.display());
     if !status.success() || !idle {
         failures.push(format!("{}: SIGTERM gave exit {status}, axes idle {idle}", s.name()));

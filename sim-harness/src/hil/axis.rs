@@ -279,15 +279,17 @@ mod tests {
             t += 10_000;
             n.advance(t, |_| {});
         }
+        // The first advance only sets the clock; one 10 ms step later the velocity is
+        // held by the acceleration limit: 50 rev/s² × 10 ms = 0.5 rev/s, not the setpoint.
         let v = n.axes[1].vel;
-        assert!(v > 0.5 && v < 2.0, "lagging {v}");
-        for _ in 0..10 {
+        assert!((v - 0.5).abs() < 1e-6, "accel-limited {v}");
+        for _ in 0..20 {
             t += 10_000;
             n.advance(t, |_| {});
         }
-        assert!((n.axes[1].vel - 2.0).abs() < 0.01);
+        assert!((n.axes[1].vel - 2.0).abs() < 0.01, "settled {}", n.axes[1].vel);
         // Not fed for > 250 ms -> IDLE with the watchdog bit, velocity decays to 0.
-        for _ in 0..30 {
+        for _ in 0..45 {
             t += 10_000;
             n.advance(t, |_| {});
         }

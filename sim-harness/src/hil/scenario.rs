@@ -252,7 +252,9 @@ pub fn run_scenario<T: Transport>(
             drive(sim)?;
         }
         let seen = sim.tick(fw)?;
-        checks.observe(sim, &seen, is_running(sim, &seen), None);
+        // After a fault the scenario judges the ticks itself (an external firmware's
+        // Fw_Status lags by up to one status period, so "running" would be stale).
+        checks.observe(sim, &seen, is_running(sim, &seen) && !s.must_stop(), None);
         res.ticks_after += 1;
         res.max_tick_wall_us = res.max_tick_wall_us.max(seen.wall_us);
         if super::episode::all_setpoints(&seen).is_some() {
