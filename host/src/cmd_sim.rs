@@ -12,7 +12,7 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use clap::{Args, Subcommand};
-use omnidrive_sim::dataset::{merge_datasets, write_dataset, DatasetConfig, SamplingMode};
+use omnidrive_sim::dataset::{DatasetConfig, SamplingMode, merge_datasets, write_dataset};
 use omnidrive_sim::episode::scene_of;
 use omnidrive_sim::plot::{frame_strip_png, trajectory_png};
 use omnidrive_sim::progress::Progress;
@@ -133,7 +133,13 @@ pub fn run(args: &SimArgs) -> anyhow::Result<()> {
         SimCmd::Dataset(a) => dataset(a),
         SimCmd::Merge(a) => {
             let s = merge_datasets(&a.sources, &a.out)?;
-            println!("merged {} datasets: {} episodes, {} rows → {}", a.sources.len(), s.episodes, s.rows, s.dir.display());
+            println!(
+                "merged {} datasets: {} episodes, {} rows → {}",
+                a.sources.len(),
+                s.episodes,
+                s.rows,
+                s.dir.display()
+            );
             Ok(())
         }
         SimCmd::Frames(a) => frames(a),
@@ -145,15 +151,25 @@ fn episode(a: &EpisodeArgs) -> anyhow::Result<()> {
     let look = look(&a.common.assets)?;
     let mut renderer = Renderer::new(&look, RenderConfig::new(a.common.size, a.common.size))?;
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
-    let cfg = EnvConfig { short_episodes: a.common.short_episodes, ..EnvConfig::new(task) };
-    let sel = if a.sample { Selection::Sample } else { Selection::Greedy };
+    let cfg = EnvConfig {
+        short_episodes: a.common.short_episodes,
+        ..EnvConfig::new(task)
+    };
+    let sel = if a.sample {
+        Selection::Sample
+    } else {
+        Selection::Greedy
+    };
     let mut total = 0.0;
     for i in 0..a.episodes {
         let seed = a.common.seed + i as u64;
         let mut t = teacher::by_name(&a.policy, task)?;
         let ep = run_episode(cfg, seed, t.as_mut(), sel)?;
         total += ep.total_reward;
-        println!("{} seed {seed}: reward {:.1} in {} steps ({} bumps)", task, ep.total_reward, ep.steps, ep.bumps);
+        println!(
+            "{} seed {seed}: reward {:.1} in {} steps ({} bumps)",
+            task, ep.total_reward, ep.steps, ep.bumps
+        );
         let traj = a.out.join(format!("trajectory_{}_{seed}.png", task.name()));
         trajectory_png(&traj, task, &ep)?;
         // frame strip: replay the same episode, keep 6 frames spread over it
@@ -161,7 +177,9 @@ fn episode(a: &EpisodeArgs) -> anyhow::Result<()> {
         let mut env = Env::new(cfg, seed)?;
         let mut rng = SimRng::from_seed(seed ^ 0xA5A5_5A5A_0F0F_F0F0);
         let mut render_rng = SimRng::from_seed(seed).fork(0xF4A3);
-        let keep: Vec<u32> = (0..6).map(|k| k * (ep.steps.saturating_sub(1)) / 5).collect();
+        let keep: Vec<u32> = (0..6)
+            .map(|k| k * (ep.steps.saturating_sub(1)) / 5)
+            .collect();
         let mut strip = Vec::new();
         loop {
             if keep.contains(&env.steps()) {
@@ -180,7 +198,11 @@ fn episode(a: &EpisodeArgs) -> anyhow::Result<()> {
         frame_strip_png(&fpath, &strip)?;
         println!("  wrote {} and {}", traj.display(), fpath.display());
     }
-    println!("mean reward over {} episodes: {:.1}", a.episodes, total / a.episodes as f64);
+    println!(
+        "mean reward over {} episodes: {:.1}",
+        a.episodes,
+        total / a.episodes as f64
+    );
     Ok(())
 }
 
@@ -191,14 +213,24 @@ fn dataset(a: &DatasetArgs) -> anyhow::Result<()> {
     let cfg = DatasetConfig {
         mode,
         render: RenderConfig::new(a.common.size, a.common.size),
-        selection: if a.greedy { Selection::Greedy } else { Selection::Sample },
+        selection: if a.greedy {
+            Selection::Greedy
+        } else {
+            Selection::Sample
+        },
         short_episodes: a.common.short_episodes,
         ..DatasetConfig::new(a.out.clone(), task, a.episodes, a.common.seed)
     };
     let bar = Progress::new(format!("{task} {}", a.mode));
     let s = write_dataset(&cfg, &look, &mut |done, total| bar.update(done, total))?;
     bar.finish();
-    println!("{}: {} episodes, {} rows, mean episode reward {:.1}", s.dir.display(), s.episodes, s.rows, s.mean_reward);
+    println!(
+        "{}: {} episodes, {} rows, mean episode reward {:.1}",
+        s.dir.display(),
+        s.episodes,
+        s.rows,
+        s.mean_reward
+    );
     Ok(())
 }
 
@@ -216,7 +248,9 @@ fn frames(a: &FramesArgs) -> anyhow::Result<()> {
                 let mut f = r.new_frame();
                 r.render(&scene_of(&env, 1.0), &mut SimRng::from_seed(a.seed), &mut f);
                 let p = a.out.join(format!("{}_{}_{}.png", task.name(), name, size));
-                f.to_image().save(&p).with_context(|| format!("writing {}", p.display()))?;
+                f.to_image()
+                    .save(&p)
+                    .with_context(|| format!("writing {}", p.display()))?;
                 println!("{}", p.display());
             }
         }

@@ -70,10 +70,25 @@ fn main() {
             };
             let (wm, wmin) = stats(r.iter().map(|x| x.0).collect());
             let (cm, cmin) = stats(r.iter().map(|x| x.1).collect());
-            let name: String = look.name.chars().rev().take(22).collect::<Vec<_>>().into_iter().rev().collect();
+            let name: String = look
+                .name
+                .chars()
+                .rev()
+                .take(22)
+                .collect::<Vec<_>>()
+                .into_iter()
+                .rev()
+                .collect();
             println!(
                 "{:<22} {:>5} {:>12.0} {:>12.0} {:>10.0} {:>12.0} {:>12.0} {:>10.0}",
-                name, size, wm, wmin, wm / 20.0, cm, cmin, cm / 20.0
+                name,
+                size,
+                wm,
+                wmin,
+                wm / 20.0,
+                cm,
+                cmin,
+                cm / 20.0
             );
         }
     }

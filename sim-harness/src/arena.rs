@@ -81,7 +81,12 @@ pub enum Action {
 
 impl Action {
     /// All actions in index order.
-    pub const ALL: [Action; 4] = [Action::Forward, Action::Backward, Action::Left, Action::Right];
+    pub const ALL: [Action; 4] = [
+        Action::Forward,
+        Action::Backward,
+        Action::Left,
+        Action::Right,
+    ];
 
     /// Index 0..4 as stored in datasets.
     pub fn index(self) -> usize {

@@ -33,7 +33,7 @@ use crate::npy_text::UnicodeArray;
 use crate::render::{Frame, Look, RenderConfig, Renderer};
 use crate::rng::SimRng;
 use crate::task::Task;
-use crate::teacher::{select, GridWalker, Oracle, RandomPolicy, Selection, Teacher, WALKER_START};
+use crate::teacher::{GridWalker, Oracle, RandomPolicy, Selection, Teacher, WALKER_START, select};
 
 /// How actions are chosen while recording.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -111,7 +111,11 @@ impl DatasetConfig {
             return Err(SimError::range("episodes", self.episodes, "1..=100000"));
         }
         if !(1..=100).contains(&self.jpeg_quality) {
-            return Err(SimError::range("jpeg_quality", self.jpeg_quality, "1..=100"));
+            return Err(SimError::range(
+                "jpeg_quality",
+                self.jpeg_quality,
+                "1..=100",
+            ));
         }
         self.render.validate()
     }
@@ -142,14 +146,19 @@ struct Columns {
 }
 
 fn dataset_name(dir: &Path) -> String {
-    dir.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "dataset".into())
+    dir.file_name()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "dataset".into())
 }
 
 fn prepare_dir(dir: &Path) -> SimResult<()> {
     if dir.exists() {
         let mut it = fs::read_dir(dir).map_err(|e| SimError::io(dir, e))?;
         if it.next().is_some() {
-            return Err(SimError::Dataset { path: dir.into(), reason: "folder exists and is not empty; choose a new name or remove it".into() });
+            return Err(SimError::Dataset {
+                path: dir.into(),
+                reason: "folder exists and is not empty; choose a new name or remove it".into(),
+            });
         }
     }
     fs::create_dir_all(dir).map_err(|e| SimError::io(dir, e))
@@ -158,18 +167,33 @@ fn prepare_dir(dir: &Path) -> SimResult<()> {
 fn save_jpeg(frame: &Frame, path: &Path, quality: u8) -> SimResult<()> {
     let f = fs::File::create(path).map_err(|e| SimError::io(path, e))?;
     let mut enc = image::codecs::jpeg::JpegEncoder::new_with_quality(BufWriter::new(f), quality);
-    enc.encode(&frame.data, frame.width, frame.height, image::ExtendedColorType::Rgb8)
-        .map_err(|e| SimError::Dataset { path: path.into(), reason: e.to_string() })
+    enc.encode(
+        &frame.data,
+        frame.width,
+        frame.height,
+        image::ExtendedColorType::Rgb8,
+    )
+    .map_err(|e| SimError::Dataset {
+        path: path.into(),
+        reason: e.to_string(),
+    })
 }
 
 /// Records a dataset. `progress(done_steps, total_steps)` is called after every step.
-pub fn write_dataset(cfg: &DatasetConfig, look: &Look, progress: &mut dyn FnMut(u64, u64)) -> SimResult<DatasetSummary> {
+pub fn write_dataset(
+    cfg: &DatasetConfig,
+    look: &Look,
+    progress: &mut dyn FnMut(u64, u64),
+) -> SimResult<DatasetSummary> {
     cfg.validate()?;
     prepare_dir(&cfg.dir)?;
     let name = dataset_name(&cfg.dir);
     let mut renderer = Renderer::new(look, cfg.render)?;
     let mut frame = renderer.new_frame();
-    let env_cfg = EnvConfig { short_episodes: cfg.short_episodes, ..EnvConfig::new(cfg.task) };
+    let env_cfg = EnvConfig {
+        short_episodes: cfg.short_episodes,
+        ..EnvConfig::new(cfg.task)
+    };
     let mut oracle = Oracle::new(cfg.task);
     let mut random = RandomPolicy;
     let walker = GridWalker::default();
@@ -190,16 +214,33 @@ pub fn write_dataset(cfg: &DatasetConfig, look: &Look, progress: &mut dyn FnMut(
         let record = format!("record_{ep:03}");
         let rec_dir = cfg.dir.join(&record);
         fs::create_dir_all(&rec_dir).map_err(|e| SimError::io(&rec_dir, e))?;
-        let write_obs = |env: &Env, step: u32, cols: &mut Columns, frame: &mut Frame, renderer: &mut Renderer, render_rng: &mut SimRng| -> SimResult<()> {
+        let write_obs = |env: &Env,
+                         step: u32,
+                         cols: &mut Columns,
+                         frame: &mut Frame,
+                         renderer: &mut Renderer,
+                         render_rng: &mut SimRng|
+         -> SimResult<()> {
             renderer.render(&scene_of(env, object_scale), render_rng, frame);
-            save_jpeg(frame, &rec_dir.join(format!("frame{step:06}.jpg")), cfg.jpeg_quality)?;
+            save_jpeg(
+                frame,
+                &rec_dir.join(format!("frame{step:06}.jpg")),
+                cfg.jpeg_quality,
+            )?;
             cols.paths.push(format!("{name}/{record}/frame{step:06}"));
             cols.states.push(env.world().reported.pos);
             Ok(())
         };
         cols.starts.push(true);
         cols.targets.push(env.world().object);
-        write_obs(&env, 0, &mut cols, &mut frame, &mut renderer, &mut render_rng)?;
+        write_obs(
+            &env,
+            0,
+            &mut cols,
+            &mut frame,
+            &mut renderer,
+            &mut render_rng,
+        )?;
         let mut step = 0u32;
         loop {
             let (probs, act) = match cfg.mode {
@@ -216,7 +257,11 @@ pub fn write_dataset(cfg: &DatasetConfig, look: &Look, progress: &mut dyn FnMut(
                     (p, select(&p, Selection::Sample, &mut rng))
                 }
             };
-            let recorded: Action = if cfg.mode == SamplingMode::GridWalker { select(&probs, Selection::Greedy, &mut rng) } else { act };
+            let recorded: Action = if cfg.mode == SamplingMode::GridWalker {
+                select(&probs, Selection::Greedy, &mut rng)
+            } else {
+                act
+            };
             let r = env.step(act)?;
             step += 1;
             done_steps += 1;
@@ -229,16 +274,31 @@ pub fn write_dataset(cfg: &DatasetConfig, look: &Look, progress: &mut dyn FnMut(
                 break;
             }
             cols.starts.push(false);
-            write_obs(&env, step, &mut cols, &mut frame, &mut renderer, &mut render_rng)?;
+            write_obs(
+                &env,
+                step,
+                &mut cols,
+                &mut frame,
+                &mut renderer,
+                &mut render_rng,
+            )?;
         }
     }
     write_arrays(&cfg.dir, cfg.task, &cols)?;
     write_config(cfg, &name)?;
-    Ok(DatasetSummary { dir: cfg.dir.clone(), rows: cols.actions.len(), episodes: cfg.episodes as usize, mean_reward: reward_sum / cfg.episodes as f64 })
+    Ok(DatasetSummary {
+        dir: cfg.dir.clone(),
+        rows: cols.actions.len(),
+        episodes: cfg.episodes as usize,
+        mean_reward: reward_sum / cfg.episodes as f64,
+    })
 }
 
 fn npz_err(path: &Path, e: impl std::fmt::Display) -> SimError {
-    SimError::Dataset { path: path.into(), reason: e.to_string() }
+    SimError::Dataset {
+        path: path.into(),
+        reason: e.to_string(),
+    }
 }
 
 fn points(v: &[Point2]) -> Array2<f64> {
@@ -258,23 +318,39 @@ fn write_npz_files(dir: &Path, c: &Columns, int_rewards: bool) -> SimResult<()> 
     let p = dir.join("preprocessed_data.npz");
     let f = fs::File::create(&p).map_err(|e| SimError::io(&p, e))?;
     let mut npz = NpzWriter::new(BufWriter::new(f));
-    npz.add_array("actions", &Array1::from(c.actions.clone())).map_err(|e| npz_err(&p, e))?;
+    npz.add_array("actions", &Array1::from(c.actions.clone()))
+        .map_err(|e| npz_err(&p, e))?;
     let proba = Array2::from_shape_fn((c.proba.len(), 4), |(i, j)| c.proba[i][j]);
-    npz.add_array("actions_proba", &proba).map_err(|e| npz_err(&p, e))?;
+    npz.add_array("actions_proba", &proba)
+        .map_err(|e| npz_err(&p, e))?;
     if int_rewards {
-        npz.add_array("rewards", &Array1::from(c.rewards.iter().map(|&r| r.round() as i64).collect::<Vec<_>>())).map_err(|e| npz_err(&p, e))?;
+        npz.add_array(
+            "rewards",
+            &Array1::from(
+                c.rewards
+                    .iter()
+                    .map(|&r| r.round() as i64)
+                    .collect::<Vec<_>>(),
+            ),
+        )
+        .map_err(|e| npz_err(&p, e))?;
     } else {
-        npz.add_array("rewards", &Array1::from(c.rewards.clone())).map_err(|e| npz_err(&p, e))?;
+        npz.add_array("rewards", &Array1::from(c.rewards.clone()))
+            .map_err(|e| npz_err(&p, e))?;
     }
-    npz.add_array("episode_starts", &Array1::from(c.starts.clone())).map_err(|e| npz_err(&p, e))?;
+    npz.add_array("episode_starts", &Array1::from(c.starts.clone()))
+        .map_err(|e| npz_err(&p, e))?;
     npz.finish().map_err(|e| npz_err(&p, e))?;
 
     let p = dir.join("ground_truth.npz");
     let f = fs::File::create(&p).map_err(|e| SimError::io(&p, e))?;
     let mut npz = NpzWriter::new(BufWriter::new(f));
-    npz.add_array("target_positions", &points(&c.targets)).map_err(|e| npz_err(&p, e))?;
-    npz.add_array("ground_truth_states", &points(&c.states)).map_err(|e| npz_err(&p, e))?;
-    npz.add_array("images_path", &UnicodeArray(c.paths.clone())).map_err(|e| npz_err(&p, e))?;
+    npz.add_array("target_positions", &points(&c.targets))
+        .map_err(|e| npz_err(&p, e))?;
+    npz.add_array("ground_truth_states", &points(&c.states))
+        .map_err(|e| npz_err(&p, e))?;
+    npz.add_array("images_path", &UnicodeArray(c.paths.clone()))
+        .map_err(|e| npz_err(&p, e))?;
     npz.finish().map_err(|e| npz_err(&p, e))?;
     Ok(())
 }
@@ -322,7 +398,11 @@ fn read_npz(path: &Path) -> SimResult<NpzReader<fs::File>> {
 /// is rewritten to the new name, and `dataset_config.json` lists the sources.
 pub fn merge_datasets(sources: &[PathBuf], out: &Path) -> SimResult<DatasetSummary> {
     if sources.len() < 2 {
-        return Err(SimError::range("merge sources", sources.len(), "at least 2 datasets"));
+        return Err(SimError::range(
+            "merge sources",
+            sources.len(),
+            "at least 2 datasets",
+        ));
     }
     prepare_dir(out)?;
     let name = dataset_name(out);
@@ -334,9 +414,15 @@ pub fn merge_datasets(sources: &[PathBuf], out: &Path) -> SimResult<DatasetSumma
         let pre = src.join("preprocessed_data.npz");
         let mut npz = read_npz(&pre)?;
         let actions: Array1<i64> = npz.by_name("actions.npy").map_err(|e| npz_err(&pre, e))?;
-        let proba: Array2<f32> = npz.by_name("actions_proba.npy").map_err(|e| npz_err(&pre, e))?;
-        let starts: Array1<bool> = npz.by_name("episode_starts.npy").map_err(|e| npz_err(&pre, e))?;
-        let rewards: Vec<f64> = match npz.by_name::<ndarray::OwnedRepr<i64>, ndarray::Ix1>("rewards.npy") {
+        let proba: Array2<f32> = npz
+            .by_name("actions_proba.npy")
+            .map_err(|e| npz_err(&pre, e))?;
+        let starts: Array1<bool> = npz
+            .by_name("episode_starts.npy")
+            .map_err(|e| npz_err(&pre, e))?;
+        let rewards: Vec<f64> = match npz
+            .by_name::<ndarray::OwnedRepr<i64>, ndarray::Ix1>("rewards.npy")
+        {
             Ok(r) => r.iter().map(|&v| v as f64).collect(),
             Err(_) => {
                 int_rewards = false;
@@ -346,31 +432,55 @@ pub fn merge_datasets(sources: &[PathBuf], out: &Path) -> SimResult<DatasetSumma
         };
         let gt = src.join("ground_truth.npz");
         let mut g = read_npz(&gt)?;
-        let targets: Array2<f64> = g.by_name("target_positions.npy").map_err(|e| npz_err(&gt, e))?;
-        let states: Array2<f64> = g.by_name("ground_truth_states.npy").map_err(|e| npz_err(&gt, e))?;
+        let targets: Array2<f64> = g
+            .by_name("target_positions.npy")
+            .map_err(|e| npz_err(&gt, e))?;
+        let states: Array2<f64> = g
+            .by_name("ground_truth_states.npy")
+            .map_err(|e| npz_err(&gt, e))?;
         let n = actions.len();
         if proba.nrows() != n || starts.len() != n || rewards.len() != n || states.nrows() != n {
-            return Err(SimError::Dataset { path: src.clone(), reason: format!("column lengths differ ({n} actions)") });
+            return Err(SimError::Dataset {
+                path: src.clone(),
+                reason: format!("column lengths differ ({n} actions)"),
+            });
         }
         // records and frames in order
         let mut records: Vec<PathBuf> = fs::read_dir(src)
             .map_err(|e| SimError::io(src, e))?
             .filter_map(|e| e.ok().map(|e| e.path()))
-            .filter(|p| p.is_dir() && p.file_name().is_some_and(|n| n.to_string_lossy().starts_with("record_")))
+            .filter(|p| {
+                p.is_dir()
+                    && p.file_name()
+                        .is_some_and(|n| n.to_string_lossy().starts_with("record_"))
+            })
             .collect();
         records.sort();
         if records.len() != targets.nrows() {
-            return Err(SimError::Dataset { path: src.clone(), reason: format!("{} record folders but {} episodes", records.len(), targets.nrows()) });
+            return Err(SimError::Dataset {
+                path: src.clone(),
+                reason: format!(
+                    "{} record folders but {} episodes",
+                    records.len(),
+                    targets.nrows()
+                ),
+            });
         }
         let mut frames = 0usize;
         for (k, rec) in records.iter().enumerate() {
             let new_rec = format!("record_{:03}", record_base + k);
             let dst = out.join(&new_rec);
             fs::create_dir_all(&dst).map_err(|e| SimError::io(&dst, e))?;
-            let mut files: Vec<PathBuf> = fs::read_dir(rec).map_err(|e| SimError::io(rec, e))?.filter_map(|e| e.ok().map(|e| e.path())).collect();
+            let mut files: Vec<PathBuf> = fs::read_dir(rec)
+                .map_err(|e| SimError::io(rec, e))?
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .collect();
             files.sort();
             for f in files {
-                let fname = f.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+                let fname = f
+                    .file_name()
+                    .map(|s| s.to_string_lossy().into_owned())
+                    .unwrap_or_default();
                 fs::copy(&f, dst.join(&fname)).map_err(|e| SimError::io(&f, e))?;
                 let stem = fname.trim_end_matches(".jpg");
                 c.paths.push(format!("{name}/{new_rec}/{stem}"));
@@ -378,20 +488,36 @@ pub fn merge_datasets(sources: &[PathBuf], out: &Path) -> SimResult<DatasetSumma
             }
         }
         if frames != n {
-            return Err(SimError::Dataset { path: src.clone(), reason: format!("{frames} frames but {n} rows") });
+            return Err(SimError::Dataset {
+                path: src.clone(),
+                reason: format!("{frames} frames but {n} rows"),
+            });
         }
         record_base += records.len();
         c.actions.extend(actions.iter());
-        c.proba.extend(proba.rows().into_iter().map(|r| [r[0], r[1], r[2], r[3]]));
+        c.proba
+            .extend(proba.rows().into_iter().map(|r| [r[0], r[1], r[2], r[3]]));
         c.rewards.extend(rewards);
         c.starts.extend(starts.iter());
-        c.targets.extend(targets.rows().into_iter().map(|r| Point2::new(r[0], r[1])));
-        c.states.extend(states.rows().into_iter().map(|r| Point2::new(r[0], r[1])));
-        src_info.push(json!({ "path": src.display().to_string(), "rows": n, "episodes": records.len() }));
+        c.targets
+            .extend(targets.rows().into_iter().map(|r| Point2::new(r[0], r[1])));
+        c.states
+            .extend(states.rows().into_iter().map(|r| Point2::new(r[0], r[1])));
+        src_info.push(
+            json!({ "path": src.display().to_string(), "rows": n, "episodes": records.len() }),
+        );
     }
     write_npz_files(out, &c, int_rewards)?;
-    write_json(&out.join("dataset_config.json"), &json!({ "relative_pos": false, "max_dist": "0", "name": name, "merged_from": src_info }))?;
+    write_json(
+        &out.join("dataset_config.json"),
+        &json!({ "relative_pos": false, "max_dist": "0", "name": name, "merged_from": src_info }),
+    )?;
     let episodes = c.targets.len();
     let mean = c.rewards.iter().sum::<f64>() / episodes.max(1) as f64;
-    Ok(DatasetSummary { dir: out.into(), rows: c.actions.len(), episodes, mean_reward: mean })
+    Ok(DatasetSummary {
+        dir: out.into(),
+        rows: c.actions.len(),
+        episodes,
+        mean_reward: mean,
+    })
 }

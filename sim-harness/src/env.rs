@@ -1,9 +1,9 @@
 //! An episode: world + task + reward state + termination rules, stepped either by
 //! discrete actions (training drive model) or by an external drive (physical model).
-use crate::arena::{Action, Point2, CHASER_STEP, EPISODE_STEPS, INIT_HALF};
+use crate::arena::{Action, CHASER_STEP, EPISODE_STEPS, INIT_HALF, Point2};
 use crate::error::{SimError, SimResult};
 use crate::rng::SimRng;
-use crate::task::{RewardState, Task, TC_SHORT_STEPS, TR_SHORT_CONTACTS};
+use crate::task::{RewardState, TC_SHORT_STEPS, TR_SHORT_CONTACTS, Task};
 use crate::world::{NoiseConfig, World};
 
 /// Episode configuration.
@@ -22,13 +22,22 @@ pub struct EnvConfig {
 impl EnvConfig {
     /// The original's settings for `task`.
     pub fn new(task: Task) -> EnvConfig {
-        EnvConfig { task, noise: NoiseConfig::default(), short_episodes: false, max_steps: EPISODE_STEPS }
+        EnvConfig {
+            task,
+            noise: NoiseConfig::default(),
+            short_episodes: false,
+            max_steps: EPISODE_STEPS,
+        }
     }
 
     /// Checks ranges; every field must be finite and sensible.
     pub fn validate(&self) -> SimResult<()> {
         if self.max_steps == 0 || self.max_steps > 100_000 {
-            return Err(SimError::range("max_steps", self.max_steps, "1..=100000 steps"));
+            return Err(SimError::range(
+                "max_steps",
+                self.max_steps,
+                "1..=100000 steps",
+            ));
         }
         let n = self.noise;
         if !(n.pos_std.is_finite() && (0.0..=0.2).contains(&n.pos_std)) {
@@ -72,27 +81,52 @@ impl Env {
         let start = World::sample_init(&mut rng);
         let (object, yaw) = match cfg.task {
             Task::Reach | Task::Escape(_) => {
-                let o = Point2::new(rng.uniform(-INIT_HALF, INIT_HALF), rng.uniform(-INIT_HALF, INIT_HALF));
+                let o = Point2::new(
+                    rng.uniform(-INIT_HALF, INIT_HALF),
+                    rng.uniform(-INIT_HALF, INIT_HALF),
+                );
                 (o, rng.uniform(-std::f64::consts::PI, std::f64::consts::PI))
             }
-            Task::Circle => (Point2::new(0.0, 0.0), rng.uniform(-std::f64::consts::PI, std::f64::consts::PI)),
+            Task::Circle => (
+                Point2::new(0.0, 0.0),
+                rng.uniform(-std::f64::consts::PI, std::f64::consts::PI),
+            ),
         };
         let world_rng = rng.fork(1);
         let world = World::new(start, object, yaw, cfg.noise, world_rng);
-        Ok(Env { cfg, world, rewards: RewardState::new(), steps: 0, done: false, seed })
+        Ok(Env {
+            cfg,
+            world,
+            rewards: RewardState::new(),
+            steps: 0,
+            done: false,
+            seed,
+        })
     }
 
     /// Starts with explicit robot and object positions (tests, HIL scenarios).
-    pub fn with_positions(cfg: EnvConfig, seed: u64, robot: Point2, object: Point2) -> SimResult<Env> {
+    pub fn with_positions(
+        cfg: EnvConfig,
+        seed: u64,
+        robot: Point2,
+        object: Point2,
+    ) -> SimResult<Env> {
         let mut e = Env::new(cfg, seed)?;
         for (name, p) in [("robot", robot), ("object", object)] {
             if !(p.x.is_finite() && p.y.is_finite() && crate::arena::inside_box(p)) {
                 let _ = name;
-                return Err(SimError::range("start position", format!("({}, {})", p.x, p.y), "inside the arena [-0.85, 0.85]²"));
+                return Err(SimError::range(
+                    "start position",
+                    format!("({}, {})", p.x, p.y),
+                    "inside the arena [-0.85, 0.85]²",
+                ));
             }
         }
         e.world.object = object;
-        e.world.set_commanded(crate::world::Pose { pos: robot, yaw: 0.0 });
+        e.world.set_commanded(crate::world::Pose {
+            pos: robot,
+            yaw: 0.0,
+        });
         Ok(e)
     }
 
@@ -130,7 +164,11 @@ impl Env {
     pub fn step_continuous(&mut self, dx: f64, dy: f64) -> SimResult<StepResult> {
         let ok = |v: f64| v.is_finite() && (-0.1..=0.1).contains(&v);
         if !ok(dx) || !ok(dy) {
-            return Err(SimError::range("continuous action", format!("({dx}, {dy})"), "each component in [-0.1, 0.1] m"));
+            return Err(SimError::range(
+                "continuous action",
+                format!("({dx}, {dy})"),
+                "each component in [-0.1, 0.1] m",
+            ));
         }
         self.step_with(|w| w.apply_displacement(Point2::new(dx, dy)))
     }
@@ -147,7 +185,12 @@ impl Env {
             self.world.chaser_step(CHASER_STEP);
         }
         self.steps += 1;
-        let reward = self.rewards.step(self.cfg.task, self.world.reported.pos, self.world.object, bumped);
+        let reward = self.rewards.step(
+            self.cfg.task,
+            self.world.reported.pos,
+            self.world.object,
+            bumped,
+        );
         let mut done = self.steps >= self.cfg.max_steps;
         if self.cfg.short_episodes {
             match self.cfg.task {
@@ -157,6 +200,10 @@ impl Env {
             }
         }
         self.done = done;
-        Ok(StepResult { reward, done, bumped })
+        Ok(StepResult {
+            reward,
+            done,
+            bumped,
+        })
     }
 }

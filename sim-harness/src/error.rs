@@ -5,7 +5,9 @@ use std::path::PathBuf;
 #[derive(Debug, thiserror::Error)]
 pub enum SimError {
     /// A task name that is none of TR, TC, TE.
-    #[error("unknown task `{0}`: use one of TR (target reaching), TC (circling), TE (escape), or TE-late (escape, later reward)")]
+    #[error(
+        "unknown task `{0}`: use one of TR (target reaching), TC (circling), TE (escape), or TE-late (escape, later reward)"
+    )]
     UnknownTask(String),
     /// A teacher/policy name that does not exist.
     #[error("unknown policy `{0}`: use one of oracle, random, walker")]
@@ -74,13 +76,24 @@ pub enum SimError {
 
 impl SimError {
     /// Shorthand for an out-of-range error.
-    pub fn range(name: &'static str, value: impl std::fmt::Display, expected: &'static str) -> Self {
-        SimError::OutOfRange { name, value: value.to_string(), expected }
+    pub fn range(
+        name: &'static str,
+        value: impl std::fmt::Display,
+        expected: &'static str,
+    ) -> Self {
+        SimError::OutOfRange {
+            name,
+            value: value.to_string(),
+            expected,
+        }
     }
 
     /// Shorthand for an I/O error on a path.
     pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
-        SimError::Io { path: path.into(), source }
+        SimError::Io {
+            path: path.into(),
+            source,
+        }
     }
 }
 

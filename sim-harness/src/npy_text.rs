@@ -11,14 +11,22 @@ pub struct UnicodeArray(pub Vec<String>);
 
 impl UnicodeArray {
     fn width(&self) -> usize {
-        self.0.iter().map(|s| s.chars().count()).max().unwrap_or(0).max(1)
+        self.0
+            .iter()
+            .map(|s| s.chars().count())
+            .max()
+            .unwrap_or(0)
+            .max(1)
     }
 }
 
 impl WriteNpyExt for UnicodeArray {
     fn write_npy<W: Write>(&self, mut w: W) -> Result<(), WriteNpyError> {
         let width = self.width();
-        let mut header = format!("{{'descr': '<U{width}', 'fortran_order': False, 'shape': ({},), }}", self.0.len());
+        let mut header = format!(
+            "{{'descr': '<U{width}', 'fortran_order': False, 'shape': ({},), }}",
+            self.0.len()
+        );
         // magic(6) + version(2) + len(2) + header + '\n' must be a multiple of 64
         let total = 10 + header.len() + 1;
         header.push_str(&" ".repeat((64 - total % 64) % 64));

@@ -8,10 +8,13 @@ use crate::arena::{ARENA_MAX, ARENA_MIN, INIT_HALF};
 use crate::error::{SimError, SimResult};
 use crate::render::Frame;
 use crate::runner::EpisodeSummary;
-use crate::task::{Task, TC_RADIUS};
+use crate::task::{TC_RADIUS, Task};
 
 fn perr(path: &Path, e: impl std::fmt::Display) -> SimError {
-    SimError::Plot { path: path.into(), reason: e.to_string() }
+    SimError::Plot {
+        path: path.into(),
+        reason: e.to_string(),
+    }
 }
 
 /// Draws the robot path (blue) and the task object's path (red; a single point
@@ -20,7 +23,14 @@ fn perr(path: &Path, e: impl std::fmt::Display) -> SimError {
 pub fn trajectory_png(path: &Path, task: Task, ep: &EpisodeSummary) -> SimResult<()> {
     let root = BitMapBackend::new(path, (640, 640)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| perr(path, e))?;
-    let title = format!("{} seed {}: reward {:.1}, {} steps, {} bumps", task.name(), ep.seed, ep.total_reward, ep.steps, ep.bumps);
+    let title = format!(
+        "{} seed {}: reward {:.1}, {} steps, {} bumps",
+        task.name(),
+        ep.seed,
+        ep.total_reward,
+        ep.steps,
+        ep.bumps
+    );
     let m = 0.95;
     let mut chart = ChartBuilder::on(&root)
         .caption(title, ("sans-serif", 20))
@@ -29,17 +39,30 @@ pub fn trajectory_png(path: &Path, task: Task, ep: &EpisodeSummary) -> SimResult
         .y_label_area_size(40)
         .build_cartesian_2d(-m..m, -m..m)
         .map_err(|e| perr(path, e))?;
-    chart.configure_mesh().x_desc("x (m)").y_desc("y (m)").draw().map_err(|e| perr(path, e))?;
+    chart
+        .configure_mesh()
+        .x_desc("x (m)")
+        .y_desc("y (m)")
+        .draw()
+        .map_err(|e| perr(path, e))?;
     let boxed = |h: f64| vec![(-h, -h), (h, -h), (h, h), (-h, h), (-h, -h)];
-    chart.draw_series(LineSeries::new(boxed(ARENA_MAX), BLACK.stroke_width(2))).map_err(|e| perr(path, e))?;
+    chart
+        .draw_series(LineSeries::new(boxed(ARENA_MAX), BLACK.stroke_width(2)))
+        .map_err(|e| perr(path, e))?;
     let _ = ARENA_MIN;
-    chart.draw_series(LineSeries::new(boxed(INIT_HALF), RGBColor(180, 180, 180))).map_err(|e| perr(path, e))?;
+    chart
+        .draw_series(LineSeries::new(boxed(INIT_HALF), RGBColor(180, 180, 180)))
+        .map_err(|e| perr(path, e))?;
     if task == Task::Circle {
-        let circ: Vec<(f64, f64)> = (0..=100).map(|i| {
-            let a = i as f64 / 100.0 * std::f64::consts::TAU;
-            (TC_RADIUS * a.cos(), TC_RADIUS * a.sin())
-        }).collect();
-        chart.draw_series(LineSeries::new(circ, RGBColor(120, 120, 255))).map_err(|e| perr(path, e))?;
+        let circ: Vec<(f64, f64)> = (0..=100)
+            .map(|i| {
+                let a = i as f64 / 100.0 * std::f64::consts::TAU;
+                (TC_RADIUS * a.cos(), TC_RADIUS * a.sin())
+            })
+            .collect();
+        chart
+            .draw_series(LineSeries::new(circ, RGBColor(120, 120, 255)))
+            .map_err(|e| perr(path, e))?;
     }
     let robot: Vec<(f64, f64)> = ep.robot.iter().map(|p| (p.x, p.y)).collect();
     let object: Vec<(f64, f64)> = ep.object.iter().map(|p| (p.x, p.y)).collect();
@@ -54,9 +77,19 @@ pub fn trajectory_png(path: &Path, task: Task, ep: &EpisodeSummary) -> SimResult
         .label("robot (reported)")
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE));
     if let (Some(s), Some(o)) = (robot.first(), object.first()) {
-        chart.draw_series([Circle::new(*s, 6, BLUE.filled()), Circle::new(*o, 6, RED.filled())]).map_err(|e| perr(path, e))?;
+        chart
+            .draw_series([
+                Circle::new(*s, 6, BLUE.filled()),
+                Circle::new(*o, 6, RED.filled()),
+            ])
+            .map_err(|e| perr(path, e))?;
     }
-    chart.configure_series_labels().border_style(BLACK).background_style(WHITE.mix(0.8)).draw().map_err(|e| perr(path, e))?;
+    chart
+        .configure_series_labels()
+        .border_style(BLACK)
+        .background_style(WHITE.mix(0.8))
+        .draw()
+        .map_err(|e| perr(path, e))?;
     root.present().map_err(|e| perr(path, e))
 }
 
@@ -67,11 +100,17 @@ pub fn frame_strip_png(path: &Path, frames: &[Frame]) -> SimResult<()> {
     };
     let (w, h) = (first.width, first.height);
     if frames.iter().any(|f| f.width != w || f.height != h) {
-        return Err(SimError::ImageSize { what: "frame strip".into(), got_w: w, got_h: h, expected: "all frames the same size".into() });
+        return Err(SimError::ImageSize {
+            what: "frame strip".into(),
+            got_w: w,
+            got_h: h,
+            expected: "all frames the same size".into(),
+        });
     }
     let gap = 2;
     let n = frames.len() as u32;
-    let mut img = image::RgbImage::from_pixel(n * w + (n - 1) * gap, h, image::Rgb([255, 255, 255]));
+    let mut img =
+        image::RgbImage::from_pixel(n * w + (n - 1) * gap, h, image::Rgb([255, 255, 255]));
     for (i, f) in frames.iter().enumerate() {
         let sub = f.to_image();
         image::imageops::overlay(&mut img, &sub, (i as u32 * (w + gap)) as i64, 0);

@@ -3,7 +3,7 @@ use crate::arena::Point2;
 use crate::env::{Env, EnvConfig};
 use crate::error::SimResult;
 use crate::rng::SimRng;
-use crate::teacher::{select, Selection, Teacher};
+use crate::teacher::{Selection, Teacher, select};
 
 /// Summary of one episode.
 #[derive(Debug, Clone, PartialEq)]
@@ -23,11 +23,23 @@ pub struct EpisodeSummary {
 }
 
 /// Runs one episode of `cfg` from `seed` with `teacher` (training drive model).
-pub fn run_episode(cfg: EnvConfig, seed: u64, teacher: &mut dyn Teacher, sel: Selection) -> SimResult<EpisodeSummary> {
+pub fn run_episode(
+    cfg: EnvConfig,
+    seed: u64,
+    teacher: &mut dyn Teacher,
+    sel: Selection,
+) -> SimResult<EpisodeSummary> {
     let mut env = Env::new(cfg, seed)?;
     let mut rng = SimRng::from_seed(seed ^ 0xA5A5_5A5A_0F0F_F0F0);
     let w = env.world();
-    let mut s = EpisodeSummary { seed, total_reward: 0.0, steps: 0, bumps: 0, robot: vec![w.reported.pos], object: vec![w.object] };
+    let mut s = EpisodeSummary {
+        seed,
+        total_reward: 0.0,
+        steps: 0,
+        bumps: 0,
+        robot: vec![w.reported.pos],
+        object: vec![w.object],
+    };
     while !env.is_done() {
         let p = teacher.probabilities(&env);
         let a = select(&p, sel, &mut rng);

@@ -67,7 +67,11 @@ impl Task {
         }
     }
     /// All tasks with the paper's TE variant.
-    pub const PAPER: [Task; 3] = [Task::Reach, Task::Circle, Task::Escape(EscapeVariant::Paper)];
+    pub const PAPER: [Task; 3] = [
+        Task::Reach,
+        Task::Circle,
+        Task::Escape(EscapeVariant::Paper),
+    ];
 }
 
 impl FromStr for Task {
@@ -163,7 +167,11 @@ impl RewardState {
                 r
             }
             Task::Circle => {
-                let old = if self.history.len() == TC_HISTORY { self.history.pop_front() } else { None };
+                let old = if self.history.len() == TC_HISTORY {
+                    self.history.pop_front()
+                } else {
+                    None
+                };
                 let r = reward_circle(robot, old, bumped);
                 self.history.push_back(robot);
                 r

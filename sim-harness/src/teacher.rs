@@ -17,11 +17,11 @@
 //!   wall term −4·Σ max(0, 0.25 − distance to wall) and a centre pull −0.3·‖p‖
 //!   (ring 0.45 m for the paper variant, 0.6 m for the late one); score of an action = best
 //!   sequence starting with it, τ = 0.25.
-use crate::arena::{self, Action, Point2, ARENA_MAX, CHASER_STEP};
+use crate::arena::{self, ARENA_MAX, Action, CHASER_STEP, Point2};
 use crate::env::Env;
 use crate::error::{SimError, SimResult};
 use crate::rng::SimRng;
-use crate::task::{self, EscapeVariant, Task, TC_RADIUS};
+use crate::task::{self, EscapeVariant, TC_RADIUS, Task};
 use crate::world::chaser_next;
 
 /// A policy over the 4 discrete actions.
@@ -111,7 +111,11 @@ impl Oracle {
             }
             Task::Circle => {
                 let r = robot.norm();
-                let radial = if r > 1e-6 { robot * (1.0 / r) } else { Point2::new(1.0, 0.0) };
+                let radial = if r > 1e-6 {
+                    robot * (1.0 / r)
+                } else {
+                    Point2::new(1.0, 0.0)
+                };
                 let tangent = Point2::new(-radial.y, radial.x);
                 let v = tangent + radial * (3.0 * (TC_RADIUS - r));
                 let vn = v.norm().max(1e-9);
@@ -149,7 +153,9 @@ fn escape_ring(variant: EscapeVariant) -> f64 {
 fn escape_potential(variant: EscapeVariant, robot: Point2, chaser: Point2) -> f64 {
     let d = robot.dist(chaser);
     let wall = |v: f64| (0.25 - (ARENA_MAX - v.abs())).max(0.0);
-    -(d - escape_ring(variant)).abs() - 4.0 * (wall(robot.x) + wall(robot.y)) - CENTRE_PULL * robot.norm()
+    -(d - escape_ring(variant)).abs()
+        - 4.0 * (wall(robot.x) + wall(robot.y))
+        - CENTRE_PULL * robot.norm()
 }
 
 /// Weight of the pull toward the arena centre: orbiting the chaser near the centre
@@ -160,7 +166,13 @@ const CENTRE_PULL: f64 = 0.3;
 /// Look-ahead depth of the TE oracle (4^depth leaves).
 const ESCAPE_DEPTH: u32 = 5;
 
-fn escape_value(variant: EscapeVariant, robot: Point2, chaser: Point2, a: Action, depth: u32) -> f64 {
+fn escape_value(
+    variant: EscapeVariant,
+    robot: Point2,
+    chaser: Point2,
+    a: Action,
+    depth: u32,
+) -> f64 {
     let bump = arena::would_bump(robot, a.delta());
     let next = if bump { robot } else { robot + a.delta() };
     let ch = chaser_next(chaser, next, CHASER_STEP);
@@ -208,7 +220,11 @@ pub fn walker_path() -> Vec<Action> {
     let n = 14;
     let mut p = Vec::with_capacity(2 * n * (n + 1));
     for idx in 0..2 * n {
-        let a = if idx % 2 == 0 { Action::Forward } else { Action::Backward };
+        let a = if idx % 2 == 0 {
+            Action::Forward
+        } else {
+            Action::Backward
+        };
         p.extend(std::iter::repeat_n(a, n));
         p.push(if idx < n { Action::Right } else { Action::Left });
     }
@@ -223,7 +239,9 @@ pub struct GridWalker {
 
 impl Default for GridWalker {
     fn default() -> Self {
-        GridWalker { path: walker_path() }
+        GridWalker {
+            path: walker_path(),
+        }
     }
 }
 

@@ -7,7 +7,7 @@
 //! the robot is moved. The noise never accumulates. The reported position is what the
 //! camera sees, what the bump check and rewards use and what datasets store as ground
 //! truth; we do exactly the same.
-use crate::arena::{self, Action, Point2, INIT_HALF, POS_NOISE_STD, YAW_NOISE_STD};
+use crate::arena::{self, Action, INIT_HALF, POS_NOISE_STD, Point2, YAW_NOISE_STD};
 use crate::rng::SimRng;
 
 /// Noise settings; defaults are the original's.
@@ -21,13 +21,19 @@ pub struct NoiseConfig {
 
 impl Default for NoiseConfig {
     fn default() -> Self {
-        NoiseConfig { pos_std: POS_NOISE_STD, yaw_std: YAW_NOISE_STD }
+        NoiseConfig {
+            pos_std: POS_NOISE_STD,
+            yaw_std: YAW_NOISE_STD,
+        }
     }
 }
 
 impl NoiseConfig {
     /// No noise at all (hand-computed reward tests).
-    pub const NONE: NoiseConfig = NoiseConfig { pos_std: 0.0, yaw_std: 0.0 };
+    pub const NONE: NoiseConfig = NoiseConfig {
+        pos_std: 0.0,
+        yaw_std: 0.0,
+    };
 }
 
 /// Robot pose in the ground frame.
@@ -56,27 +62,48 @@ pub struct World {
 
 impl World {
     /// A world with the robot at `start` (noise applied), object at `object`.
-    pub fn new(start: Point2, object: Point2, object_yaw: f64, noise: NoiseConfig, rng: SimRng) -> World {
+    pub fn new(
+        start: Point2,
+        object: Point2,
+        object_yaw: f64,
+        noise: NoiseConfig,
+        rng: SimRng,
+    ) -> World {
         let mut w = World {
-            commanded: Pose { pos: start, yaw: 0.0 },
-            reported: Pose { pos: start, yaw: 0.0 },
+            commanded: Pose {
+                pos: start,
+                yaw: 0.0,
+            },
+            reported: Pose {
+                pos: start,
+                yaw: 0.0,
+            },
             object,
             object_yaw,
             noise,
             rng,
         };
-        w.set_commanded(Pose { pos: start, yaw: 0.0 });
+        w.set_commanded(Pose {
+            pos: start,
+            yaw: 0.0,
+        });
         w
     }
 
     /// Samples a start position uniformly in the init box, like `sampleRobotInitalPosition`.
     pub fn sample_init(rng: &mut SimRng) -> Point2 {
-        Point2::new(rng.uniform(-INIT_HALF, INIT_HALF), rng.uniform(-INIT_HALF, INIT_HALF))
+        Point2::new(
+            rng.uniform(-INIT_HALF, INIT_HALF),
+            rng.uniform(-INIT_HALF, INIT_HALF),
+        )
     }
 
     /// Sets the commanded pose and redraws the reported pose (`setRobotCmd`).
     pub fn set_commanded(&mut self, pose: Pose) {
-        self.commanded = Pose { pos: pose.pos, yaw: normalize_angle(pose.yaw) };
+        self.commanded = Pose {
+            pos: pose.pos,
+            yaw: normalize_angle(pose.yaw),
+        };
         let nx = self.rng.normal() * self.noise.pos_std;
         let ny = self.rng.normal() * self.noise.pos_std;
         let nyaw = self.rng.normal() * self.noise.yaw_std;
@@ -100,7 +127,10 @@ impl World {
             return true;
         }
         let p = self.commanded;
-        self.set_commanded(Pose { pos: p.pos + delta, yaw: p.yaw });
+        self.set_commanded(Pose {
+            pos: p.pos + delta,
+            yaw: p.yaw,
+        });
         false
     }
 

@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use ndarray::{Array1, Array2};
 use ndarray_npy::NpzReader;
-use omnidrive_sim::dataset::{merge_datasets, write_dataset, DatasetConfig, SamplingMode};
+use omnidrive_sim::dataset::{DatasetConfig, SamplingMode, merge_datasets, write_dataset};
 use omnidrive_sim::{Look, RenderConfig, SimError, Task};
 
 fn tmp(name: &str) -> PathBuf {
@@ -14,7 +14,11 @@ fn tmp(name: &str) -> PathBuf {
 }
 
 fn small(dir: PathBuf, task: Task, mode: SamplingMode) -> DatasetConfig {
-    DatasetConfig { mode, render: RenderConfig::new(64, 64), ..DatasetConfig::new(dir, task, 2, 5) }
+    DatasetConfig {
+        mode,
+        render: RenderConfig::new(64, 64),
+        ..DatasetConfig::new(dir, task, 2, 5)
+    }
 }
 
 #[test]
@@ -22,23 +26,36 @@ fn writes_robotics_rl_srl_layout_and_merges() {
     let look = Look::procedural();
     // Dataset names are folder names (they prefix images_path): write tr/, tc/, merged/
     // into one base folder, kept for the numpy check if OMNIDRIVE_SIM_DATASET_OUT is set.
-    let keep = std::env::var("OMNIDRIVE_SIM_DATASET_OUT").ok().map(PathBuf::from);
+    let keep = std::env::var("OMNIDRIVE_SIM_DATASET_OUT")
+        .ok()
+        .map(PathBuf::from);
     let base = keep.clone().unwrap_or_else(|| tmp("base"));
     let _ = std::fs::remove_dir_all(&base);
     std::fs::create_dir_all(&base).unwrap();
     let a = base.join("tr");
     let b = base.join("tc");
     let mut calls = 0u64;
-    let sa = write_dataset(&small(a.clone(), Task::Reach, SamplingMode::OnPolicy), &look, &mut |_, _| calls += 1).unwrap();
+    let sa = write_dataset(
+        &small(a.clone(), Task::Reach, SamplingMode::OnPolicy),
+        &look,
+        &mut |_, _| calls += 1,
+    )
+    .unwrap();
     assert_eq!(sa.rows, 2 * 251);
     assert_eq!(calls, 2 * 251);
     assert!(a.join("record_000/frame000000.jpg").is_file());
     assert!(a.join("record_001/frame000250.jpg").is_file());
     assert!(!a.join("record_001/frame000251.jpg").exists());
-    let sb = write_dataset(&small(b.clone(), Task::Circle, SamplingMode::GridWalker), &look, &mut |_, _| {}).unwrap();
+    let sb = write_dataset(
+        &small(b.clone(), Task::Circle, SamplingMode::GridWalker),
+        &look,
+        &mut |_, _| {},
+    )
+    .unwrap();
     assert_eq!(sb.rows, 502);
 
-    let mut npz = NpzReader::new(std::fs::File::open(a.join("preprocessed_data.npz")).unwrap()).unwrap();
+    let mut npz =
+        NpzReader::new(std::fs::File::open(a.join("preprocessed_data.npz")).unwrap()).unwrap();
     let actions: Array1<i64> = npz.by_name("actions.npy").unwrap();
     let proba: Array2<f32> = npz.by_name("actions_proba.npy").unwrap();
     let starts: Array1<bool> = npz.by_name("episode_starts.npy").unwrap();
@@ -51,7 +68,9 @@ fn writes_robotics_rl_srl_layout_and_merges() {
     for row in proba.rows() {
         assert!((row.sum() - 1.0).abs() < 1e-5);
     }
-    let cfg: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(a.join("dataset_config.json")).unwrap()).unwrap();
+    let cfg: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(a.join("dataset_config.json")).unwrap())
+            .unwrap();
     assert_eq!(cfg["task"], "TR");
     assert_eq!(cfg["relative_pos"], false);
 
@@ -60,10 +79,13 @@ fn writes_robotics_rl_srl_layout_and_merges() {
     assert_eq!(sm.rows, 1004);
     assert_eq!(sm.episodes, 4);
     assert!(m.join("record_003/frame000250.jpg").is_file());
-    let mut npz = NpzReader::new(std::fs::File::open(m.join("preprocessed_data.npz")).unwrap()).unwrap();
+    let mut npz =
+        NpzReader::new(std::fs::File::open(m.join("preprocessed_data.npz")).unwrap()).unwrap();
     let rewards: Array1<f64> = npz.by_name("rewards.npy").unwrap(); // int + float → float64
     assert_eq!(rewards.len(), 1004);
-    let cfg: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(m.join("dataset_config.json")).unwrap()).unwrap();
+    let cfg: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(m.join("dataset_config.json")).unwrap())
+            .unwrap();
     assert_eq!(cfg["merged_from"].as_array().unwrap().len(), 2);
 
     if keep.is_none() {
@@ -75,14 +97,29 @@ fn writes_robotics_rl_srl_layout_and_merges() {
 fn dataset_bad_inputs() {
     let look = Look::procedural();
     let d = tmp("bad");
-    let cfg = DatasetConfig { episodes: 0, ..small(d.clone(), Task::Reach, SamplingMode::Random) };
-    assert!(matches!(write_dataset(&cfg, &look, &mut |_, _| {}), Err(SimError::OutOfRange { .. })));
+    let cfg = DatasetConfig {
+        episodes: 0,
+        ..small(d.clone(), Task::Reach, SamplingMode::Random)
+    };
+    assert!(matches!(
+        write_dataset(&cfg, &look, &mut |_, _| {}),
+        Err(SimError::OutOfRange { .. })
+    ));
     std::fs::create_dir_all(&d).unwrap();
     std::fs::write(d.join("x"), b"occupied").unwrap();
     let cfg = small(d.clone(), Task::Reach, SamplingMode::Random);
-    assert!(matches!(write_dataset(&cfg, &look, &mut |_, _| {}), Err(SimError::Dataset { .. })));
-    assert!(matches!("sideways".parse::<SamplingMode>(), Err(SimError::UnknownPolicy(_))));
-    assert!(matches!(merge_datasets(&[d.clone()], &tmp("m1")), Err(SimError::OutOfRange { .. })));
+    assert!(matches!(
+        write_dataset(&cfg, &look, &mut |_, _| {}),
+        Err(SimError::Dataset { .. })
+    ));
+    assert!(matches!(
+        "sideways".parse::<SamplingMode>(),
+        Err(SimError::UnknownPolicy(_))
+    ));
+    assert!(matches!(
+        merge_datasets(&[d.clone()], &tmp("m1")),
+        Err(SimError::OutOfRange { .. })
+    ));
     assert!(merge_datasets(&[tmp("nope1"), tmp("nope2")], &tmp("m2")).is_err());
     std::fs::remove_dir_all(&d).ok();
 }

@@ -6,7 +6,11 @@ use omnidrive_sim::{EnvConfig, EscapeVariant, Task};
 fn mean_reward(task: Task) -> f64 {
     let mut t = Oracle::new(task);
     let total: f64 = (0..20u64)
-        .map(|s| run_episode(EnvConfig::new(task), 1000 + s, &mut t, Selection::Greedy).unwrap().total_reward)
+        .map(|s| {
+            run_episode(EnvConfig::new(task), 1000 + s, &mut t, Selection::Greedy)
+                .unwrap()
+                .total_reward
+        })
         .sum();
     total / 20.0
 }

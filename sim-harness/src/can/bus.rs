@@ -49,13 +49,20 @@ pub struct InProcEndpoint {
 impl InProcBus {
     /// A bus whose endpoints queue up to 4096 frames each.
     pub fn new() -> InProcBus {
-        InProcBus { hub: Arc::default(), capacity: 4096 }
+        InProcBus {
+            hub: Arc::default(),
+            capacity: 4096,
+        }
     }
     /// A new endpoint; it receives frames sent after its creation by the others.
     pub fn endpoint(&self) -> InProcEndpoint {
         let mut h = self.hub.lock().unwrap_or_else(|p| p.into_inner());
         h.queues.push(VecDeque::new());
-        InProcEndpoint { hub: self.hub.clone(), index: h.queues.len() - 1, capacity: self.capacity }
+        InProcEndpoint {
+            hub: self.hub.clone(),
+            index: h.queues.len() - 1,
+            capacity: self.capacity,
+        }
     }
 }
 

@@ -17,8 +17,8 @@
 //! * fault injection: go silent, raise an axis error, drop every n-th received or sent
 //!   frame, corrupt every n-th sent frame (one payload bit flipped).
 use omnidrive_wheel_control::cansimple::{
-    self, AxisState, ControlMode, Heartbeat, InputMode, Message, NodeId, AXIS_ERROR_ESTOP_REQUESTED,
-    AXIS_ERROR_WATCHDOG_TIMER_EXPIRED,
+    self, AXIS_ERROR_ESTOP_REQUESTED, AXIS_ERROR_WATCHDOG_TIMER_EXPIRED, AxisState, ControlMode,
+    Heartbeat, InputMode, Message, NodeId,
 };
 use omnidrive_wheel_control::protocol::CanFrame;
 
@@ -63,25 +63,52 @@ impl OdriveConfig {
     /// Checks ranges.
     pub fn validate(&self) -> SimResult<()> {
         if !(1_000..=10_000_000).contains(&self.heartbeat_period_us) {
-            return Err(SimError::range("heartbeat_period_us", self.heartbeat_period_us, "1000..=10000000 µs"));
+            return Err(SimError::range(
+                "heartbeat_period_us",
+                self.heartbeat_period_us,
+                "1000..=10000000 µs",
+            ));
         }
         if self.encoder_period_us != 0 && !(1_000..=10_000_000).contains(&self.encoder_period_us) {
-            return Err(SimError::range("encoder_period_us", self.encoder_period_us, "0 (off) or 1000..=10000000 µs"));
+            return Err(SimError::range(
+                "encoder_period_us",
+                self.encoder_period_us,
+                "0 (off) or 1000..=10000000 µs",
+            ));
         }
         if self.watchdog_timeout_us > 60_000_000 {
-            return Err(SimError::range("watchdog_timeout_us", self.watchdog_timeout_us, "0 (off) ..= 60 s"));
+            return Err(SimError::range(
+                "watchdog_timeout_us",
+                self.watchdog_timeout_us,
+                "0 (off) ..= 60 s",
+            ));
         }
-        if !(self.time_constant_s.is_finite() && self.time_constant_s > 0.0 && self.time_constant_s <= 10.0) {
-            return Err(SimError::range("time_constant_s", self.time_constant_s, "(0, 10] s"));
+        if !(self.time_constant_s.is_finite()
+            && self.time_constant_s > 0.0
+            && self.time_constant_s <= 10.0)
+        {
+            return Err(SimError::range(
+                "time_constant_s",
+                self.time_constant_s,
+                "(0, 10] s",
+            ));
         }
         if !(self.accel_limit.is_finite() && self.accel_limit > 0.0) {
-            return Err(SimError::range("accel_limit", self.accel_limit, "> 0 rev/s²"));
+            return Err(SimError::range(
+                "accel_limit",
+                self.accel_limit,
+                "> 0 rev/s²",
+            ));
         }
         if !(self.vel_limit.is_finite() && self.vel_limit > 0.0) {
             return Err(SimError::range("vel_limit", self.vel_limit, "> 0 rev/s"));
         }
         if !(10..=100_000).contains(&self.physics_step_us) {
-            return Err(SimError::range("physics_step_us", self.physics_step_us, "10..=100000 µs"));
+            return Err(SimError::range(
+                "physics_step_us",
+                self.physics_step_us,
+                "10..=100000 µs",
+            ));
         }
         Ok(())
     }
@@ -233,14 +260,22 @@ impl VirtualOdrive {
             }
             if self.cfg.encoder_period_us > 0 && self.now_us >= self.next_encoder_us {
                 self.next_encoder_us += self.cfg.encoder_period_us;
-                self.emit(&Message::EncoderEstimates { pos: self.pos, vel: self.vel }, out);
+                self.emit(
+                    &Message::EncoderEstimates {
+                        pos: self.pos,
+                        vel: self.vel,
+                    },
+                    out,
+                );
             }
         }
     }
 
     fn integrate(&mut self, step_us: u64) {
         let dt = step_us as f32 * 1e-6;
-        let target = if self.state == AxisState::CLOSED_LOOP_CONTROL && self.control_mode == ControlMode::VELOCITY {
+        let target = if self.state == AxisState::CLOSED_LOOP_CONTROL
+            && self.control_mode == ControlMode::VELOCITY
+        {
             self.setpoint.clamp(-self.vel_limit, self.vel_limit)
         } else {
             0.0
@@ -308,7 +343,10 @@ impl VirtualOdrive {
                     self.stats.rejected += 1;
                 }
             }
-            Message::SetControllerMode { control_mode, input_mode } => {
+            Message::SetControllerMode {
+                control_mode,
+                input_mode,
+            } => {
                 self.control_mode = control_mode;
                 self.input_mode = input_mode;
             }
@@ -319,7 +357,10 @@ impl VirtualOdrive {
                     self.stats.rejected += 1;
                 }
             }
-            Message::SetLimits { vel_limit, current_limit } => {
+            Message::SetLimits {
+                vel_limit,
+                current_limit,
+            } => {
                 if vel_limit.is_finite() && vel_limit > 0.0 && current_limit.is_finite() {
                     self.vel_limit = vel_limit;
                 } else {
@@ -330,11 +371,20 @@ impl VirtualOdrive {
                 self.axis_error = 0;
             }
             Message::GetErrorRequest => {
-                let m = Message::Error { active_errors: self.axis_error, disarm_reason: self.disarm_reason };
+                let m = Message::Error {
+                    active_errors: self.axis_error,
+                    disarm_reason: self.disarm_reason,
+                };
                 self.emit(&m, out);
             }
             Message::GetEncoderEstimatesRequest => {
-                self.emit(&Message::EncoderEstimates { pos: self.pos, vel: self.vel }, out);
+                self.emit(
+                    &Message::EncoderEstimates {
+                        pos: self.pos,
+                        vel: self.vel,
+                    },
+                    out,
+                );
             }
             // messages an axis sends, not receives
             Message::Heartbeat(_) | Message::Error { .. } | Message::EncoderEstimates { .. } => {}

@@ -53,7 +53,10 @@ impl Camera {
 
     /// Inverse of [`Camera::project`] for floor points.
     pub fn unproject(&self, u: f64, v: f64) -> Point2 {
-        Point2::new(-(u - self.cx) * self.height / self.fx, (v - self.cy) * self.height / self.fy)
+        Point2::new(
+            -(u - self.cx) * self.height / self.fx,
+            (v - self.cy) * self.height / self.fy,
+        )
     }
 
     /// Where an undistorted pixel (u, v) comes from in the distorted sensor image: the

@@ -10,15 +10,27 @@ const DELTA: f32 = 6.0 / 29.0;
 /// sRGB (0..255) → linear, exact per 8-bit input.
 fn srgb_to_linear(v: f32) -> f32 {
     let c = v / 255.0;
-    if c <= 0.04045 { c / 12.92 } else { ((c + 0.055) / 1.055).powf(2.4) }
+    if c <= 0.04045 {
+        c / 12.92
+    } else {
+        ((c + 0.055) / 1.055).powf(2.4)
+    }
 }
 
 fn f_lab(t: f32) -> f32 {
-    if t > DELTA * DELTA * DELTA { t.cbrt() } else { t / (3.0 * DELTA * DELTA) + 4.0 / 29.0 }
+    if t > DELTA * DELTA * DELTA {
+        t.cbrt()
+    } else {
+        t / (3.0 * DELTA * DELTA) + 4.0 / 29.0
+    }
 }
 
 fn f_inv(t: f32) -> f32 {
-    if t > DELTA { t * t * t } else { 3.0 * DELTA * DELTA * (t - 4.0 / 29.0) }
+    if t > DELTA {
+        t * t * t
+    } else {
+        3.0 * DELTA * DELTA * (t - 4.0 / 29.0)
+    }
 }
 
 /// Tables for fast conversions.
@@ -47,7 +59,11 @@ impl LabTables {
         let to_srgb = (0..=GAMMA_BINS)
             .map(|i| {
                 let l = i as f32 / GAMMA_BINS as f32;
-                let s = if l <= 0.0031308 { 12.92 * l } else { 1.055 * l.powf(1.0 / 2.4) - 0.055 };
+                let s = if l <= 0.0031308 {
+                    12.92 * l
+                } else {
+                    1.055 * l.powf(1.0 / 2.4) - 0.055
+                };
                 (s * 255.0).round().clamp(0.0, 255.0) as u8
             })
             .collect();
@@ -64,7 +80,11 @@ impl LabTables {
 
     /// Float RGB (0..255, not quantised) → encoded LAB; used on precomputed backgrounds.
     pub fn rgbf_to_lab8(&self, rgb: [f32; 3]) -> [f32; 3] {
-        lab8_from_linear(srgb_to_linear(rgb[0]), srgb_to_linear(rgb[1]), srgb_to_linear(rgb[2]))
+        lab8_from_linear(
+            srgb_to_linear(rgb[0]),
+            srgb_to_linear(rgb[1]),
+            srgb_to_linear(rgb[2]),
+        )
     }
 
     #[inline]
@@ -97,7 +117,15 @@ impl LabTables {
 /// Converts whole planes of encoded LAB to RGB8 with per-channel gains, in two passes:
 /// a branch-free arithmetic pass the compiler vectorises (LAB → linear RGB, clamped to
 /// 0..1) into `lin`, then the gamma table lookups. Same result as [`LabTables::lab8_to_rgb`].
-pub fn planes_to_rgb(t: &LabTables, l: &[f32], a: &[f32], b: &[f32], gain: [f32; 3], lin: &mut [f32], out: &mut [u8]) {
+pub fn planes_to_rgb(
+    t: &LabTables,
+    l: &[f32],
+    a: &[f32],
+    b: &[f32],
+    gain: [f32; 3],
+    lin: &mut [f32],
+    out: &mut [u8],
+) {
     let n = l.len();
     debug_assert!(a.len() == n && b.len() == n && lin.len() == 3 * n && out.len() == 3 * n);
     let k = 3.0 * DELTA * DELTA;
@@ -160,8 +188,20 @@ mod tests {
     #[test]
     fn planes_match_per_pixel_conversion() {
         let t = LabTables::new();
-        let px: Vec<[f32; 3]> = (0..500).map(|i| t.rgb_to_lab8([(i * 7 % 256) as u8, (i * 13 % 256) as u8, (i * 29 % 256) as u8])).collect();
-        let (l, a, b): (Vec<f32>, Vec<f32>, Vec<f32>) = (px.iter().map(|p| p[0]).collect(), px.iter().map(|p| p[1]).collect(), px.iter().map(|p| p[2]).collect());
+        let px: Vec<[f32; 3]> = (0..500)
+            .map(|i| {
+                t.rgb_to_lab8([
+                    (i * 7 % 256) as u8,
+                    (i * 13 % 256) as u8,
+                    (i * 29 % 256) as u8,
+                ])
+            })
+            .collect();
+        let (l, a, b): (Vec<f32>, Vec<f32>, Vec<f32>) = (
+            px.iter().map(|p| p[0]).collect(),
+            px.iter().map(|p| p[1]).collect(),
+            px.iter().map(|p| p[2]).collect(),
+        );
         let gain = [1.04, 0.97, 1.02];
         let mut lin = vec![0.0; 1500];
         let mut out = vec![0u8; 1500];
@@ -169,7 +209,11 @@ mod tests {
         for (i, p) in px.iter().enumerate() {
             let e = t.lab8_to_rgb(*p, gain);
             for c in 0..3 {
-                assert!((e[c] as i32 - out[3 * i + c] as i32).abs() <= 1, "pixel {i}: {e:?} vs {:?}", &out[3 * i..3 * i + 3]);
+                assert!(
+                    (e[c] as i32 - out[3 * i + c] as i32).abs() <= 1,
+                    "pixel {i}: {e:?} vs {:?}",
+                    &out[3 * i..3 * i + 3]
+                );
             }
         }
     }
@@ -178,9 +222,14 @@ mod tests {
     fn white_and_red_match_opencv_encoding() {
         let t = LabTables::new();
         let w = t.rgb_to_lab8([255, 255, 255]);
-        assert!((w[0] - 255.0).abs() < 0.5 && (w[1] - 128.0).abs() < 0.5 && (w[2] - 128.0).abs() < 0.5);
+        assert!(
+            (w[0] - 255.0).abs() < 0.5 && (w[1] - 128.0).abs() < 0.5 && (w[2] - 128.0).abs() < 0.5
+        );
         // OpenCV: red (255,0,0) → L=53.24 → 136, a=80.09 → 208, b=67.2 → 195
         let r = t.rgb_to_lab8([255, 0, 0]);
-        assert!((r[0] - 135.8).abs() < 1.0 && (r[1] - 208.1).abs() < 1.0 && (r[2] - 195.2).abs() < 1.0, "{r:?}");
+        assert!(
+            (r[0] - 135.8).abs() < 1.0 && (r[1] - 208.1).abs() < 1.0 && (r[2] - 195.2).abs() < 1.0,
+            "{r:?}"
+        );
     }
 }

@@ -21,7 +21,12 @@ pub enum MarkerKind {
 
 impl MarkerKind {
     /// All kinds, in storage order.
-    pub const ALL: [MarkerKind; 4] = [MarkerKind::Robot, MarkerKind::RedSquare, MarkerKind::BlueSquare, MarkerKind::YellowT];
+    pub const ALL: [MarkerKind; 4] = [
+        MarkerKind::Robot,
+        MarkerKind::RedSquare,
+        MarkerKind::BlueSquare,
+        MarkerKind::YellowT,
+    ];
     /// File name in robotics-rl-srl's `real_robots/omnirobot_utils/`.
     pub fn file_name(self) -> &'static str {
         match self {
@@ -107,7 +112,11 @@ impl Look {
                 let grain = hash01(x as u32, y as u32) * 18.0 - 9.0;
                 let blotch = value_noise(x as f32 / 37.0, y as f32 / 37.0) * 16.0 - 8.0;
                 let seam = x % 160 < 3 || y % 160 < 3;
-                let base = if seam { [92.0, 94.0, 100.0] } else { [148.0, 150.0, 158.0] };
+                let base = if seam {
+                    [92.0, 94.0, 100.0]
+                } else {
+                    [148.0, 150.0, 158.0]
+                };
                 let i = (y * n + x) * 3;
                 let d = tint + grain + blotch;
                 floor.data[i] = (base[0] + d).clamp(0.0, 255.0);
@@ -119,15 +128,25 @@ impl Look {
             .iter()
             .map(|&k| MarkerImage::new(draw_marker(k), k.margin()))
             .collect();
-        Look { name: "procedural".into(), floor, markers }
+        Look {
+            name: "procedural".into(),
+            floor,
+            markers,
+        }
     }
 
     /// Loads `back_ground.jpg` and the four marker files from `dir` (read-only; the
     /// files are never copied). The floor must be square, markers 8..=256 px a side.
     pub fn from_dir(dir: &Path) -> SimResult<Look> {
-        let meta = std::fs::metadata(dir).map_err(|e| SimError::Asset { path: dir.to_path_buf(), reason: e.to_string() })?;
+        let meta = std::fs::metadata(dir).map_err(|e| SimError::Asset {
+            path: dir.to_path_buf(),
+            reason: e.to_string(),
+        })?;
         if !meta.is_dir() {
-            return Err(SimError::Asset { path: dir.to_path_buf(), reason: "not a directory".into() });
+            return Err(SimError::Asset {
+                path: dir.to_path_buf(),
+                reason: "not a directory".into(),
+            });
         }
         let floor_path = dir.join("back_ground.jpg");
         let floor = load_rgb(&floor_path)?;
@@ -148,20 +167,33 @@ impl Look {
                     what: p.display().to_string(),
                     got_w: img.w as u32,
                     got_h: img.h as u32,
-                    expected: "a marker between 8 and 256 px a side (the originals are about 50 px)".into(),
+                    expected:
+                        "a marker between 8 and 256 px a side (the originals are about 50 px)"
+                            .into(),
                 });
             }
             markers.push(MarkerImage::new(img, k.margin()));
         }
-        Ok(Look { name: dir.display().to_string(), floor, markers })
+        Ok(Look {
+            name: dir.display().to_string(),
+            floor,
+            markers,
+        })
     }
 }
 
 /// Loads an image as RGB (alpha dropped, like `cv2.IMREAD_COLOR`).
 fn load_rgb(path: &PathBuf) -> SimResult<ImageF> {
-    let img = image::open(path).map_err(|e| SimError::Asset { path: path.clone(), reason: e.to_string() })?;
+    let img = image::open(path).map_err(|e| SimError::Asset {
+        path: path.clone(),
+        reason: e.to_string(),
+    })?;
     let rgb = img.to_rgb8();
-    Ok(ImageF::from_rgb8(rgb.width() as usize, rgb.height() as usize, rgb.as_raw()))
+    Ok(ImageF::from_rgb8(
+        rgb.width() as usize,
+        rgb.height() as usize,
+        rgb.as_raw(),
+    ))
 }
 
 fn hash01(x: u32, y: u32) -> f32 {
@@ -203,12 +235,22 @@ fn draw_marker(kind: MarkerKind) -> ImageF {
                 MarkerKind::YellowT => {
                     let bar = (7..17).contains(&y) && (6..44).contains(&x);
                     let stem = (17..44).contains(&y) && (20..30).contains(&x);
-                    if bar || stem { [240.0, 205.0, 25.0] } else { [235.0, 235.0, 230.0] }
+                    if bar || stem {
+                        [240.0, 205.0, 25.0]
+                    } else {
+                        [235.0, 235.0, 230.0]
+                    }
                 }
                 MarkerKind::Robot => {
                     // white margin, black 6-px border, 4×5 grid of fixed bits: an
                     // ArUco-like tag that shows its orientation when rotated.
-                    const BITS: [[u8; 4]; 5] = [[1, 0, 1, 1], [0, 1, 1, 0], [1, 1, 0, 0], [0, 0, 1, 0], [1, 0, 0, 1]];
+                    const BITS: [[u8; 4]; 5] = [
+                        [1, 0, 1, 1],
+                        [0, 1, 1, 0],
+                        [1, 1, 0, 0],
+                        [0, 0, 1, 0],
+                        [1, 0, 0, 1],
+                    ];
                     let (ix, iy) = (x as isize - 3, y as isize - 3);
                     let (iw, ih) = (w as isize - 6, h as isize - 6);
                     if ix < 0 || iy < 0 || ix >= iw || iy >= ih {
@@ -218,7 +260,11 @@ fn draw_marker(kind: MarkerKind) -> ImageF {
                     } else {
                         let cx = ((ix - 6) * 4 / (iw - 12)) as usize;
                         let cy = ((iy - 6) * 5 / (ih - 12)) as usize;
-                        if BITS[cy.min(4)][cx.min(3)] == 1 { [240.0, 240.0, 240.0] } else { [18.0, 18.0, 18.0] }
+                        if BITS[cy.min(4)][cx.min(3)] == 1 {
+                            [240.0, 240.0, 240.0]
+                        } else {
+                            [18.0, 18.0, 18.0]
+                        }
                     }
                 }
             };

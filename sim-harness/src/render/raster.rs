@@ -17,12 +17,22 @@ pub struct ImageF {
 impl ImageF {
     /// A zero image.
     pub fn new(w: usize, h: usize, ch: usize) -> Self {
-        ImageF { w, h, ch, data: vec![0.0; w * h * ch] }
+        ImageF {
+            w,
+            h,
+            ch,
+            data: vec![0.0; w * h * ch],
+        }
     }
 
     /// From an RGB8 buffer.
     pub fn from_rgb8(w: usize, h: usize, rgb: &[u8]) -> Self {
-        ImageF { w, h, ch: 3, data: rgb.iter().map(|&v| v as f32).collect() }
+        ImageF {
+            w,
+            h,
+            ch: 3,
+            data: rgb.iter().map(|&v| v as f32).collect(),
+        }
     }
 
     /// Sample at integer pixel, clamped to the border.
@@ -47,7 +57,12 @@ impl ImageF {
         for o in out.iter_mut().take(self.ch) {
             *o = 0.0;
         }
-        let wts = [(0, 0, (1.0 - ax) * (1.0 - ay)), (1, 0, ax * (1.0 - ay)), (0, 1, (1.0 - ax) * ay), (1, 1, ax * ay)];
+        let wts = [
+            (0, 0, (1.0 - ax) * (1.0 - ay)),
+            (1, 0, ax * (1.0 - ay)),
+            (0, 1, (1.0 - ax) * ay),
+            (1, 1, ax * ay),
+        ];
         for (dx, dy, wt) in wts {
             let xi = x0 + dx;
             let yi = y0 + dy;

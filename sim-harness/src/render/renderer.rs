@@ -18,7 +18,7 @@
 use super::camera::Camera;
 use super::lab::LabTables;
 use super::look::{Look, MarkerKind};
-use super::raster::{area_resize, linear_resize, ImageF};
+use super::raster::{ImageF, area_resize, linear_resize};
 use crate::arena::Point2;
 use crate::error::{SimError, SimResult};
 use crate::rng::SimRng;
@@ -44,20 +44,37 @@ pub struct RenderConfig {
 impl RenderConfig {
     /// The original's noise at a given output size.
     pub fn new(width: u32, height: u32) -> RenderConfig {
-        RenderConfig { width, height, marker_noise_std: 2.0, lab_noise_std: 0.03 }
+        RenderConfig {
+            width,
+            height,
+            marker_noise_std: 2.0,
+            lab_noise_std: 0.03,
+        }
     }
     /// Checks ranges.
     pub fn validate(&self) -> SimResult<()> {
         for (name, v) in [("render width", self.width), ("render height", self.height)] {
             if !(8..=1024).contains(&v) {
-                return Err(SimError::range(name, v, "8..=1024 px (the student uses 64 or 224)"));
+                return Err(SimError::range(
+                    name,
+                    v,
+                    "8..=1024 px (the student uses 64 or 224)",
+                ));
             }
         }
         if !(self.marker_noise_std.is_finite() && (0.0..=50.0).contains(&self.marker_noise_std)) {
-            return Err(SimError::range("marker_noise_std", self.marker_noise_std, "0..=50 gray levels"));
+            return Err(SimError::range(
+                "marker_noise_std",
+                self.marker_noise_std,
+                "0..=50 gray levels",
+            ));
         }
         if !(self.lab_noise_std.is_finite() && (0.0..=0.5).contains(&self.lab_noise_std)) {
-            return Err(SimError::range("lab_noise_std", self.lab_noise_std, "0..=0.5"));
+            return Err(SimError::range(
+                "lab_noise_std",
+                self.lab_noise_std,
+                "0..=0.5",
+            ));
         }
         Ok(())
     }
@@ -94,11 +111,16 @@ pub struct Frame {
 impl Frame {
     /// A black frame.
     pub fn new(width: u32, height: u32) -> Frame {
-        Frame { width, height, data: vec![0; width as usize * height as usize * 3] }
+        Frame {
+            width,
+            height,
+            data: vec![0; width as usize * height as usize * 3],
+        }
     }
     /// As an `image` buffer (copies).
     pub fn to_image(&self) -> image::RgbImage {
-        image::RgbImage::from_raw(self.width, self.height, self.data.clone()).expect("frame buffer has w*h*3 bytes")
+        image::RgbImage::from_raw(self.width, self.height, self.data.clone())
+            .expect("frame buffer has w*h*3 bytes")
     }
 }
 
@@ -146,8 +168,11 @@ impl Renderer {
         let crop = undistorted_crop(look, &camera);
         let bg = area_resize(&crop, w, h);
         let lab = LabTables::new();
-        let bg_lab: Vec<[f32; 3]> =
-            bg.data.chunks_exact(3).map(|p| lab.rgbf_to_lab8([p[0], p[1], p[2]])).collect();
+        let bg_lab: Vec<[f32; 3]> = bg
+            .data
+            .chunks_exact(3)
+            .map(|p| lab.rgbf_to_lab8([p[0], p[1], p[2]]))
+            .collect();
         let sx = w as f64 / CROP_SIDE as f64;
         let sy = h as f64 / CROP_SIDE as f64;
         let markers = MarkerKind::ALL
@@ -156,7 +181,14 @@ impl Renderer {
                 let m = look.marker(k);
                 let (mw, mh) = (m.rgb.w, m.rgb.h);
                 if sx >= 1.0 && sy >= 1.0 {
-                    Prefiltered { rgb: m.rgb.clone(), weight: m.weight.clone(), w: mw as f64, h: mh as f64, rx: 1.0, ry: 1.0 }
+                    Prefiltered {
+                        rgb: m.rgb.clone(),
+                        weight: m.weight.clone(),
+                        w: mw as f64,
+                        h: mh as f64,
+                        rx: 1.0,
+                        ry: 1.0,
+                    }
                 } else {
                     let pw = ((mw as f64 * sx).round() as usize).max(2);
                     let ph = ((mh as f64 * sy).round() as usize).max(2);
@@ -228,26 +260,52 @@ impl Renderer {
         self.scratch_a.copy_from_slice(&self.bg_a);
         self.scratch_b.copy_from_slice(&self.bg_b);
         // Target first, robot on top (the original pastes the robot last).
-        self.composite(scene.object_kind, scene.object, scene.object_yaw, scene.object_scale, rng);
+        self.composite(
+            scene.object_kind,
+            scene.object,
+            scene.object_yaw,
+            scene.object_scale,
+            rng,
+        );
         self.composite(MarkerKind::Robot, scene.robot, scene.robot_yaw, 1.0, rng);
         for &i in &self.touched {
             let p = &self.scratch_rgb[i * 3..i * 3 + 3];
-            let q = [p[0].round().clamp(0.0, 255.0) as u8, p[1].round().clamp(0.0, 255.0) as u8, p[2].round().clamp(0.0, 255.0) as u8];
+            let q = [
+                p[0].round().clamp(0.0, 255.0) as u8,
+                p[1].round().clamp(0.0, 255.0) as u8,
+                p[2].round().clamp(0.0, 255.0) as u8,
+            ];
             let lab = self.lab.rgb_to_lab8(q);
             self.scratch_l[i] = lab[0];
             self.scratch_a[i] = lab[1];
             self.scratch_b[i] = lab[2];
         }
         let s = self.cfg.lab_noise_std;
-        let gain = [1.0 + rng.normal_f32() * s, 1.0 + rng.normal_f32() * s, 1.0 + rng.normal_f32() * s];
-        super::lab::planes_to_rgb(&self.lab, &self.scratch_l, &self.scratch_a, &self.scratch_b, gain, &mut self.lin, &mut out.data);
+        let gain = [
+            1.0 + rng.normal_f32() * s,
+            1.0 + rng.normal_f32() * s,
+            1.0 + rng.normal_f32() * s,
+        ];
+        super::lab::planes_to_rgb(
+            &self.lab,
+            &self.scratch_l,
+            &self.scratch_a,
+            &self.scratch_b,
+            gain,
+            &mut self.lin,
+            &mut out.data,
+        );
     }
 
     fn composite(&mut self, kind: MarkerKind, pos: Point2, yaw: f64, scale: f64, rng: &mut SimRng) {
         let m = &self.markers[kind as usize];
         let (w, h) = (self.cfg.width as usize, self.cfg.height as usize);
         let (cx, cy) = self.project(pos);
-        let scale = if scale.is_finite() && scale > 0.05 { scale } else { 1.0 };
+        let scale = if scale.is_finite() && scale > 0.05 {
+            scale
+        } else {
+            1.0
+        };
         let radius = 0.5 * m.w.hypot(m.h) * scale * self.sx.max(self.sy) + 2.0;
         let x0 = ((cx - radius).floor().max(0.0)) as usize;
         let y0 = ((cy - radius).floor().max(0.0)) as usize;
