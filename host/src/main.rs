@@ -4,6 +4,7 @@ use clap::{Parser, Subcommand};
 mod cmd_demo;
 mod cmd_hil;
 mod cmd_model;
+mod cmd_pipeline;
 mod cmd_sim;
 
 /// Put a learned DisCoRL policy on a 3-wheel omni robot: compile, drive, test.
@@ -28,6 +29,10 @@ enum Command {
     Hil(cmd_hil::HilArgs),
     /// OmniRobot simulator: episodes with a teacher, datasets, merges, sample frames.
     Sim(cmd_sim::SimArgs),
+    /// Evaluate a compiled student (in the runtime) or a teacher on N seeded episodes of a task.
+    Eval(cmd_pipeline::EvalArgs),
+    /// DisCoRL pipeline: per-task datasets, continual distillation, compile, forgetting matrix.
+    Pipeline(cmd_pipeline::PipelineArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -37,6 +42,8 @@ fn main() -> anyhow::Result<()> {
         .init();
     let cli = Cli::parse();
     match cli.command {
+        Command::Eval(a) => cmd_pipeline::eval(&a),
+        Command::Pipeline(a) => cmd_pipeline::pipeline(&a),
         Command::Compile(a) => cmd_model::compile(&a),
         Command::Inspect(a) => cmd_model::inspect(&a),
         Command::Verify(a) => cmd_model::verify(&a),
