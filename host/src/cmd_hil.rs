@@ -330,7 +330,9 @@ fn scenario_external(
     } else {
         run_scenario(&mut sim, &mut fw, &mut SocketInjector, s, bounds, checks)?
     };
-    // SIGTERM: zero setpoints + IDLE on the bus, exit 0.
+    // SIGTERM: zero setpoints + IDLE on the bus, exit 0. First empty our receive queue
+    // (a flood fills it), or the kernel drops the shutdown frames at our socket.
+    while sim.bus.recv(Duration::ZERO)?.is_some() {}
     let status = fw.terminate(Duration::from_secs(20))?;
     // The shutdown frames may queue behind a flood: read until every axis is idle (or 10 s).
     let deadline = Instant::now() + Duration::from_secs(10);

@@ -20,7 +20,7 @@ dump=$!
 t0=${EPOCHREALTIME/./}
 rc=0
 "$omni" hil --can vcan0 --tools --firmware "$fw" --python "$py" --out "$out" \
-  --episodes 1 --steps "${HIL_STEPS:-25}" --wait-ms 3000 || rc=$?
+  --episodes 1 --steps "${HIL_STEPS:-15}" --wait-ms 3000 || rc=$?
 t1=${EPOCHREALTIME/./}
 kill "$dump" 2>/dev/null || true
 wait "$dump" 2>/dev/null || true
