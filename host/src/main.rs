@@ -7,6 +7,13 @@ mod cmd_model;
 mod cmd_pipeline;
 mod cmd_sim;
 
+mod bus;
+mod cmd_flash;
+mod cmd_monitor;
+mod cmd_record;
+mod cmd_replay;
+mod cmd_teleop;
+
 /// Put a learned DisCoRL policy on a 3-wheel omni robot: compile, drive, test.
 #[derive(Parser, Debug)]
 #[command(name = "omnidrive", version, about, long_about = None)]
@@ -27,6 +34,17 @@ enum Command {
     Demo(cmd_demo::DemoArgs),
     /// HIL scenario runner: fault scenarios (stop latency, virtual ms) and task episodes.
     Hil(cmd_hil::HilArgs),
+    /// Decode CAN traffic (live bus or candump -L log) with the project's DBC names.
+    Monitor(cmd_monitor::MonitorArgs),
+    /// Feed a lockstep recording back into the firmware; check its CAN output bit for bit.
+    Replay(cmd_replay::ReplayArgs),
+    /// Record a CAN bus (candump -L log) and optionally the camera frames.
+    Record(cmd_record::RecordArgs),
+    /// Install firmware + model + config on a robot root dir or over ssh, atomically, verified.
+    Flash(cmd_flash::FlashArgs),
+    /// Operator commands over CAN: arm, mode, teleop actions/velocity, e-stop.
+    #[command(visible_alias = "drive")]
+    Teleop(cmd_teleop::TeleopArgs),
     /// OmniRobot simulator: episodes with a teacher, datasets, merges, sample frames.
     Sim(cmd_sim::SimArgs),
     /// Evaluate a compiled student (in the runtime) or a teacher on N seeded episodes of a task.
@@ -49,6 +67,11 @@ fn main() -> anyhow::Result<()> {
         Command::Verify(a) => cmd_model::verify(&a),
         Command::Demo(a) => cmd_demo::demo(&a),
         Command::Hil(a) => cmd_hil::hil(&a),
+        Command::Monitor(a) => cmd_monitor::monitor(&a),
+        Command::Replay(a) => cmd_replay::run(&a),
+        Command::Record(a) => cmd_record::record(&a),
+        Command::Flash(a) => cmd_flash::flash(&a),
+        Command::Teleop(a) => cmd_teleop::teleop(&a),
         Command::Sim(a) => cmd_sim::run(&a),
     }
 }

@@ -1,0 +1,23 @@
+//! Shared helpers of the CLI integration tests. The tiny colour model, temp dirs, the
+//! example config text and the fake ODrive axes are the firmware tests' own (included,
+//! not copied), so the CLI is tested against the same plant and model.
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+
+#[path = "../../../runtime/firmware/tests/common/mod.rs"]
+pub mod fw;
+
+#[allow(unused_imports)]
+pub use fw::{colour_model, fake_nodes, tmpdir};
+
+/// Writes `firmware.toml` (the example config, in-process bus, lockstep, no frame source,
+/// camera `w × h`, model `model.odm`) into `dir`; returns its path.
+pub fn write_config(dir: &Path, w: u16, h: u16) -> PathBuf {
+    let text = fw::config_text("fake", "lockstep")
+        .replacen("width = 224", &format!("width = {w}"), 1)
+        .replacen("height = 224", &format!("height = {h}"), 1);
+    let p = dir.join("firmware.toml");
+    std::fs::write(&p, text).unwrap();
+    p
+}
