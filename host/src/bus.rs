@@ -22,11 +22,12 @@ use thiserror::Error;
 #[derive(Debug, Error)]
 pub enum BusError {
     /// The CAN interface could not be opened.
-    #[error("cannot open CAN interface {iface:?}: {source}")]
+    #[error("cannot open CAN interface {iface:?}")]
     Open {
         /// Interface name as given.
         iface: String,
         /// The transport's reason (AF_CAN missing, no such interface, ...).
+        #[source]
         source: TransportError,
     },
     /// A log file could not be read or written.
