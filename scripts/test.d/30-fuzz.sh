@@ -10,19 +10,9 @@ set -euo pipefail
 root=$(cd "$(dirname "$0")/../.." && pwd)
 cd "$root/wheel-control/fuzz"
 secs=${FUZZ_SECONDS:-55}
-target=x86_64-unknown-linux-gnu
 export CARGO_TARGET_DIR="$root/wheel-control/fuzz/target"
-# --target keeps these flags off build scripts and proc macros.
-export RUSTFLAGS="--cfg fuzzing -Cpasses=sancov-module -Cllvm-args=-sanitizer-coverage-level=4 \
--Cllvm-args=-sanitizer-coverage-inline-8bit-counters -Cllvm-args=-sanitizer-coverage-pc-table \
--Cllvm-args=-sanitizer-coverage-trace-compares -Cdebug-assertions -Coverflow-checks"
-# libfuzzer-sys compiles libFuzzer (C++) itself; make sure a C++ compiler exists.
-if ! command -v c++ >/dev/null 2>&1; then
-  echo "30-fuzz: installing g++ (libFuzzer is C++)"
-  SUDO=""; [ "$(id -u)" -ne 0 ] && SUDO=sudo
-  $SUDO apt-get update -qq
-  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends g++
-fi
+. "$root/scripts/lib/fuzz-env.sh"
+target=$FUZZ_TARGET
 echo "30-fuzz: building the instrumented target"
 cargo build -q --locked --release --target "$target" --bin decode
 bin="$CARGO_TARGET_DIR/$target/release/decode"

@@ -10,12 +10,9 @@ set -euo pipefail
 root=$(cd "$(dirname "$0")/../.." && pwd)
 cd "$root/runtime/fuzz"
 secs=${FUZZ_SECONDS:-45}
-target=x86_64-unknown-linux-gnu
 export CARGO_TARGET_DIR="$root/runtime/fuzz/target"
-# --target keeps these flags off build scripts and proc macros.
-export RUSTFLAGS="--cfg fuzzing -Cpasses=sancov-module -Cllvm-args=-sanitizer-coverage-level=4 \
--Cllvm-args=-sanitizer-coverage-inline-8bit-counters -Cllvm-args=-sanitizer-coverage-pc-table \
--Cllvm-args=-sanitizer-coverage-trace-compares -Cdebug-assertions -Coverflow-checks"
+. "$root/scripts/lib/fuzz-env.sh"
+target=$FUZZ_TARGET
 echo "35-runtime-fuzz: building the instrumented target"
 cargo build -q --locked --release --target "$target" --bin load
 bin="$CARGO_TARGET_DIR/$target/release/load"
