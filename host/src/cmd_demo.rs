@@ -259,7 +259,7 @@ pub fn demo(args: &DemoArgs) -> Result<()> {
 
 fn report(args: &DemoArgs, results: &[EpisodeResult], checks: &TickChecks, wall: f64) -> Result<()> {
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
-    println!("\n{:<4} {:>9} {:>9} {:>9} {:>7} {:>6}  episodes", "task", "mean", "min", "max", "steps", "bumps");
+    println!("\n{:<4} {:>9} {:>9} {:>9} {:>7} {:>6} {:>5}  episodes", "task", "mean", "min", "max", "steps", "bumps", "idle");
     for &t in &args.tasks {
         let eps: Vec<EpisodeResult> = results.iter().filter(|r| r.task == t.name()).cloned().collect();
         if eps.is_empty() {
@@ -271,7 +271,8 @@ fn report(args: &DemoArgs, results: &[EpisodeResult], checks: &TickChecks, wall:
         let max = rs.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
         let steps: u32 = eps.iter().map(|e| e.steps).sum();
         let bumps: u32 = eps.iter().map(|e| e.bumps).sum();
-        println!("{:<4} {mean:>9.2} {min:>9.2} {max:>9.2} {steps:>7} {bumps:>6}  {}", t.name(), eps.len());
+        let idle: u32 = eps.iter().map(|e| e.idle_steps).sum();
+        println!("{:<4} {mean:>9.2} {min:>9.2} {max:>9.2} {steps:>7} {bumps:>6} {idle:>5}  {}", t.name(), eps.len());
         let png = args.out.join(format!("trajectories_{}.png", t.name()));
         plot_trajectories(&png, &format!("omnidrive demo: {} (HIL, firmware control loop)", t.name()), &eps)?;
         println!("     -> {}", png.display());
@@ -290,5 +291,9 @@ fn report(args: &DemoArgs, results: &[EpisodeResult], checks: &TickChecks, wall:
         checks.max_fk_error,
         checks.max_tick_wall_us
     );
+    let idle: u32 = results.iter().map(|e| e.idle_steps).sum();
+    if idle > 0 {
+        bail!("{idle} agent steps without any wheel motion: the firmware took no decision (check its frame source and mode)");
+    }
     Ok(())
 }

@@ -254,14 +254,17 @@ pub fn hil(args: &HilArgs) -> Result<()> {
         println!("episodes ({} steps, oracle-driven unless a student is bundled):", args.steps);
         let res = episodes(args, &cfg, &choice, &mut checks)?;
         for r in &res {
-            let ok = reward_ok(r.task, r) && r.step_timeouts == 0;
+            let ok = reward_ok(r.task, r) && r.step_timeouts == 0 && r.idle_steps == 0;
             println!(
-                "  {} seed {:>20}: reward {:>8.2} over {} steps, {} bumps, {} step timeouts, {} ticks, odometry err {:.4} m  {}",
-                r.task, r.seed, r.total_reward, r.steps, r.bumps, r.step_timeouts, r.ticks, r.max_odometry_error_m,
+                "  {} seed {:>20}: reward {:>8.2} over {} steps, {} bumps, {} idle, {} step timeouts, {} ticks, odometry err {:.4} m  {}",
+                r.task, r.seed, r.total_reward, r.steps, r.bumps, r.idle_steps, r.step_timeouts, r.ticks, r.max_odometry_error_m,
                 if ok { "PASS" } else { "FAIL" }
             );
             if !ok {
-                failures.push(format!("episode {} seed {}: reward {} / {} step timeouts", r.task, r.seed, r.total_reward, r.step_timeouts));
+                failures.push(format!(
+                    "episode {} seed {}: reward {} / {} step timeouts / {} idle steps (no decision reached the wheels)",
+                    r.task, r.seed, r.total_reward, r.step_timeouts, r.idle_steps
+                ));
             }
         }
     }

@@ -22,11 +22,18 @@ rc=0
 "$omni" hil --can vcan0 --tools --firmware "$fw" --python "$py" --out "$out" \
   --episodes 1 --steps "${HIL_STEPS:-15}" --wait-ms 3000 || rc=$?
 t1=${EPOCHREALTIME/./}
+echo "hil-suite: omnidrive hil exit $rc after $(( (t1 - t0) / 1000 )) ms"
+# The README's main job on SocketCAN: the bundled student in the firmware binary, frames
+# over the firmware's socket, two episodes (the second one catches a frame link that
+# restarts its sequence numbers: the firmware would drop every frame and never decide).
+"$omni" demo --can vcan0 --firmware "$fw" --out "$out/demo" --tasks TR,TC --episodes 1 \
+  --steps "${HIL_DEMO_STEPS:-8}" || { echo "hil-suite: demo --can vcan0 failed"; rc=1; }
+t2=${EPOCHREALTIME/./}
+echo "hil-suite: demo --can vcan0 done after $(( (t2 - t1) / 1000 )) ms"
 kill "$dump" 2>/dev/null || true
 wait "$dump" 2>/dev/null || true
-echo "hil-suite: omnidrive hil exit $rc after $(( (t1 - t0) / 1000 )) ms"
 logs=("$out/bus.log")
-for l in "$out"/*/can.log; do logs+=("$l"); done
+for l in "$out"/*/can.log "$out"/demo/firmware/can.log; do [ -f "$l" ] && logs+=("$l"); done
 drc=0
 "$py" tests/hil/decode_logs.py wheel-control/omnidrive.dbc "${logs[@]}" || drc=$?
 echo "hil-suite: decode_logs exit $drc"

@@ -169,3 +169,48 @@ fn shutdown_zeroes_and_idles_every_axis() {
     assert_eq!(n, 6, "zero velocity + IDLE for three axes");
     assert!(r.sim.nodes.axes.iter().all(|a| a.state == AxisState::IDLE && a.setpoint == 0.0));
 }
+
+/// The bundled student drives every episode of a session from camera frames: the frame
+/// link's sequence numbers keep increasing across episodes (the firmware drops a frame
+/// whose sequence does not increase, which once left every episode after the first one
+/// without a single decision), and each task scores near its oracle teacher.
+#[test]
+fn bundled_student_decides_every_step_of_every_episode() {
+    let cfg = config();
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../models/student.odm");
+    let blob = std::fs::read(&path).expect("bundled student models/student.odm");
+    let (info, _) = verify(&blob, &path, cfg.frames.width, cfg.frames.height).expect("student verifies");
+    let mut policy = ModelPolicy::new(&blob).expect("policy");
+    policy.set_measure_time(false);
+    let r = in_process(&cfg, policy, Some(info)).expect("rig");
+    let (mut fw, mut cam) = (r.firmware, r.camera);
+    let mut sim = sim_for(&cfg, r.sim_bus).expect("sim");
+    let mut renderer = omnidrive_sim::Renderer::new(
+        &omnidrive_sim::Look::procedural(),
+        omnidrive_sim::RenderConfig::new(u32::from(cfg.frames.width), u32::from(cfg.frames.height)),
+    )
+    .unwrap();
+    let mut frame = omnidrive_sim::Frame { width: 0, height: 0, data: Vec::new() };
+    let mut checks = TickChecks::default();
+    arm(&mut sim, &mut fw, 300).unwrap();
+    let mut driver = Driver::Camera { link: &mut cam, renderer: &mut renderer, frame: &mut frame };
+    let opts = EpisodeOptions::default();
+    let res = run_tasks(&mut sim, &mut fw, &Task::PAPER, 2, 0, &mut driver, &opts, &mut checks, |_| {}).unwrap();
+    let steps: u32 = res.iter().map(|e| e.steps).sum();
+    for e in &res {
+        println!("{} seed {}: reward {:.2} steps {} idle {} bumps {}", e.task, e.seed, e.total_reward, e.steps, e.idle_steps, e.bumps);
+        assert_eq!(e.steps, 251);
+        assert_eq!(e.idle_steps, 0, "{} seed {}: steps without a decision", e.task, e.seed);
+        assert_eq!(e.step_timeouts, 0);
+    }
+    let c = fw.runner.control.counters();
+    assert_eq!(u64::from(c.decisions), u64::from(steps), "one model decision per agent step");
+    let mean = |t: &str| {
+        let v: Vec<f64> = res.iter().filter(|e| e.task == t).map(|e| e.total_reward).collect();
+        v.iter().sum::<f64>() / v.len() as f64
+    };
+    // Oracle teachers over 20 seeded episodes: TR 245.4, TC 1864.0, TE 180.2 (docs/pipeline).
+    assert!(mean("TR") > 0.9 * 245.4, "TR {}", mean("TR"));
+    assert!(mean("TC") > 0.9 * 1864.0, "TC {}", mean("TC"));
+    assert!(mean("TE") > 0.6 * 180.2, "TE {}", mean("TE"));
+}

@@ -2,6 +2,10 @@
 //! firmware's [`SharedFrameSource`](omnidrive_firmware::frame_source::shared), or the Unix
 //! stream socket the firmware binary listens on (versioned
 //! [`FrameHeader`](omnidrive_firmware::frame_header::FrameHeader) + RGB8 payload).
+//!
+//! A link numbers its frames itself: the firmware drops any frame whose sequence does
+//! not increase (a restarted or reordering producer), so the counter belongs to the link
+//! and lives as long as the connection — not to one episode.
 
 use std::io::Write;
 use std::os::unix::net::UnixStream;
@@ -16,14 +20,31 @@ use super::error::{HilError, HilResult};
 
 /// A sink for camera frames.
 pub trait CameraLink {
-    /// Delivers one RGB8 frame (`width * height * 3` bytes) before the next sync frame.
-    fn send(&mut self, width: u16, height: u16, sequence: u64, timestamp_us: u64, rgb: &[u8]) -> HilResult<()>;
+    /// Delivers one RGB8 frame (`width * height * 3` bytes) before the next sync frame
+    /// and returns the sequence number it carried (1, 2, 3, … over the link's life).
+    fn send(&mut self, width: u16, height: u16, timestamp_us: u64, rgb: &[u8]) -> HilResult<u64>;
 }
 
-impl CameraLink for FramePublisher {
-    fn send(&mut self, width: u16, height: u16, sequence: u64, timestamp_us: u64, rgb: &[u8]) -> HilResult<()> {
-        let meta = FrameMeta { width, height, sequence, timestamp_us };
-        Ok(self.publish(meta, rgb)?)
+/// The in-process camera: the firmware's shared frame slot plus the frame counter.
+#[derive(Debug)]
+pub struct InProcessCamera {
+    publisher: FramePublisher,
+    sequence: u64,
+}
+
+impl InProcessCamera {
+    /// Wraps the publishing half of the firmware's shared frame source.
+    pub fn new(publisher: FramePublisher) -> Self {
+        Self { publisher, sequence: 0 }
+    }
+}
+
+impl CameraLink for InProcessCamera {
+    fn send(&mut self, width: u16, height: u16, timestamp_us: u64, rgb: &[u8]) -> HilResult<u64> {
+        self.sequence += 1;
+        let meta = FrameMeta { width, height, sequence: self.sequence, timestamp_us };
+        self.publisher.publish(meta, rgb)?;
+        Ok(self.sequence)
     }
 }
 
@@ -32,6 +53,7 @@ impl CameraLink for FramePublisher {
 pub struct SocketCamera {
     path: PathBuf,
     stream: UnixStream,
+    sequence: u64,
 }
 
 impl SocketCamera {
@@ -40,7 +62,7 @@ impl SocketCamera {
         let t0 = Instant::now();
         loop {
             match UnixStream::connect(path) {
-                Ok(stream) => return Ok(Self { path: path.to_path_buf(), stream }),
+                Ok(stream) => return Ok(Self { path: path.to_path_buf(), stream, sequence: 0 }),
                 Err(e) if t0.elapsed() >= wait => {
                     return Err(HilError::Camera(format!(
                         "cannot connect to the firmware's frame socket {}: {e} (is frames.source = \"socket\"?)",
@@ -54,11 +76,12 @@ impl SocketCamera {
 }
 
 impl CameraLink for SocketCamera {
-    fn send(&mut self, width: u16, height: u16, sequence: u64, timestamp_us: u64, rgb: &[u8]) -> HilResult<()> {
-        let h = FrameHeader::rgb8(width, height, sequence, timestamp_us);
+    fn send(&mut self, width: u16, height: u16, timestamp_us: u64, rgb: &[u8]) -> HilResult<u64> {
+        self.sequence += 1;
+        let h = FrameHeader::rgb8(width, height, self.sequence, timestamp_us);
         let io = |e: std::io::Error| HilError::Camera(format!("{}: {e}", self.path.display()));
         self.stream.write_all(&h.encode()).map_err(io)?;
         self.stream.write_all(rgb).map_err(io)?;
-        Ok(())
+        Ok(self.sequence)
     }
 }

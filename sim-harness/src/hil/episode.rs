@@ -10,9 +10,10 @@
 //!    supervisor and frames as a model decision); [`Driver::Camera`] renders the camera
 //!    frame and hands it to the firmware, whose model decides (auto mode);
 //! 2. the firmware executes the 0.1 m step over several control ticks;
-//! 3. the step ends when the firmware's setpoints went to zero after moving (or never
-//!    moved: a refused move = a bump), and the task's reward is computed at the robot's
-//!    true pose with the simulator's own [`Env`].
+//! 3. the step ends when the firmware's setpoints went to zero after moving (or it never
+//!    moved within 6 ticks of its decision: a refused move = a bump, no move at all = an
+//!    idle step), and the task's reward is computed at the robot's true pose with the
+//!    simulator's own [`Env`].
 //!
 //! Every tick also checks the firmware's output: three `Set_Input_Vel`, whose forward
 //! kinematics equal the commanded body velocity (in-process, against the tick report)
@@ -22,6 +23,7 @@ use omnidrive_firmware::transport::Transport;
 use omnidrive_wheel_control::geometry::NUM_WHEELS;
 use omnidrive_wheel_control::kinematics::{BodyVelocity, MotorVelocities};
 use omnidrive_wheel_control::protocol::firmware::{FwMessage, FwState, Mode, TeleopVelocity};
+use omnidrive_wheel_control::protocol::ids;
 use omnidrive_wheel_control::supervisor::State;
 
 use super::camera::CameraLink;
@@ -224,7 +226,14 @@ pub fn reset_drive<T: Transport>(
         }
         if k >= max_ticks {
             let p = sim.plant.position();
-            return Err(HilError::ResetFailed { x: target.x, y: target.y, rx: p.x, ry: p.y, ticks: k });
+            let firmware = format!(
+                "{:?}, {:?}, sim {:?}, wheel velocities {:?}",
+                sim.last_status,
+                sim.last_counters,
+                sim.stats(),
+                sim.nodes.velocities()
+            );
+            return Err(HilError::ResetFailed { x: target.x, y: target.y, rx: p.x, ry: p.y, ticks: k, firmware });
         }
     }
     sim.send_fw(&FwMessage::TeleopAction(4))?;
@@ -251,6 +260,10 @@ pub struct EpisodeResult {
     pub bumps: u32,
     /// Agent steps that did not finish within the step timeout.
     pub step_timeouts: u32,
+    /// Agent steps in which the wheels never turned although no move was refused: the
+    /// firmware took no decision (no frame reached its model) or stood still. Always 0
+    /// for a healthy camera-driven run (the student has no "stay" action).
+    pub idle_steps: u32,
     /// True robot position after each step (first = start).
     pub robot: Vec<Point2>,
     /// Object (target / chaser) after each step.
@@ -293,13 +306,13 @@ pub fn run_episode<T: Transport>(
         steps: 0,
         bumps: 0,
         step_timeouts: 0,
+        idle_steps: 0,
         robot: vec![sim.plant.position()],
         object: vec![env.world().object],
         ticks: 0,
         reset_ticks,
         max_odometry_error_m: 0.0,
     };
-    let mut frame_seq = 0u64;
     while !env.is_done() && res.steps < max_steps {
         let here = sim.plant.position();
         // 1. decide
@@ -319,14 +332,20 @@ pub fn run_episode<T: Transport>(
             Driver::Camera { link, renderer, frame } => {
                 let scene = scene_of(env, 1.0);
                 renderer.render(&scene, rng, frame);
-                frame_seq += 1;
-                link.send(frame.width as u16, frame.height as u16, frame_seq, sim.now_us(), &frame.data)?;
+                link.send(frame.width as u16, frame.height as u16, sim.now_us(), &frame.data)?;
             }
         }
         // 2. execute
         let mut moved = false;
         let mut zero_run = 0;
         let mut k = 0;
+        // Ticks since the firmware's decision for this step was seen (the teleop action
+        // is the decision for the oracle; a camera step waits for the model's answer,
+        // which a slow firmware — a debug build in an emulated VM — gives ticks later).
+        let mut since_decision: Option<u32> = match driver {
+            Driver::Oracle { .. } => Some(0),
+            Driver::Camera { .. } => None,
+        };
         let mut timed_out = false;
         let mut odom;
         loop {
@@ -338,6 +357,12 @@ pub fn run_episode<T: Transport>(
             }
             checks.observe(sim, &seen, running, dir);
             k += 1;
+            if since_decision.is_none()
+                && (seen.report.is_some_and(|r| r.decision.is_some())
+                    || sim.tick_frames.iter().any(|f| f.raw_id() == u32::from(ids::ACTION_PROBS)))
+            {
+                since_decision = Some(0);
+            }
             let sp = all_setpoints(&seen).unwrap_or([0.0; NUM_WHEELS]);
             if sp.iter().any(|v| *v != 0.0) {
                 moved = true;
@@ -346,7 +371,11 @@ pub fn run_episode<T: Transport>(
                 zero_run += 1;
             }
             let still = sim.nodes.velocities().iter().all(|v| v.abs() < 1e-3);
-            if (moved && zero_run >= 2 && still) || (!moved && k >= 6) || refused {
+            let decided_long_ago = since_decision.is_some_and(|t| t >= 6);
+            if let Some(t) = since_decision.as_mut() {
+                *t += 1;
+            }
+            if (moved && zero_run >= 2 && still) || (!moved && decided_long_ago) || refused {
                 break;
             }
             if k >= opts.step_timeout_ticks {
@@ -370,6 +399,7 @@ pub fn run_episode<T: Transport>(
         res.steps += 1;
         res.bumps += u32::from(bumped);
         res.step_timeouts += u32::from(timed_out);
+        res.idle_steps += u32::from(!moved && !bumped);
         res.robot.push(after);
         res.object.push(env.world().object);
     }

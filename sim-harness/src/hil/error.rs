@@ -32,7 +32,7 @@ pub enum HilError {
         state: String,
     },
     /// The robot did not reach the episode's start pose.
-    #[error("reset drive did not reach ({x:.3}, {y:.3}) within {ticks} ticks (robot at ({rx:.3}, {ry:.3}))")]
+    #[error("reset drive did not reach ({x:.3}, {y:.3}) within {ticks} ticks (robot at ({rx:.3}, {ry:.3}); firmware: {firmware})")]
     ResetFailed {
         /// Target x.
         x: f64,
@@ -44,6 +44,8 @@ pub enum HilError {
         ry: f64,
         /// Ticks tried.
         ticks: u32,
+        /// The firmware's last status and counters as seen on the bus.
+        firmware: String,
     },
     /// The firmware process could not be started or stopped.
     #[error("firmware process {path}: {what}")]

@@ -13,12 +13,13 @@ use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 
 use omnidrive_firmware::config::{ClockMode, Config};
-use omnidrive_firmware::frame_source::shared::{FramePublisher, SharedFrameSource, shared_frames};
+use omnidrive_firmware::frame_source::shared::{SharedFrameSource, shared_frames};
 use omnidrive_firmware::runner::Runner;
 use omnidrive_firmware::transport::inproc::{BusEndpoint, InProcessBus};
 use omnidrive_runtime::control::{ControlLoop, Policy, TickReport};
 use omnidrive_wheel_control::protocol::firmware::ModelInfo;
 
+use super::camera::InProcessCamera;
 use super::error::{HilError, HilResult};
 use super::sim::FirmwareSide;
 
@@ -42,7 +43,7 @@ pub struct InProcessRig<P: Policy> {
     /// A third endpoint for foreign traffic (another node, a host tool).
     pub foreign_bus: BusEndpoint,
     /// Where the simulator publishes camera frames.
-    pub camera: FramePublisher,
+    pub camera: InProcessCamera,
 }
 
 /// Builds the firmware loop of `cfg` around `policy` on a fresh in-process bus, lockstep.
@@ -67,7 +68,7 @@ pub fn in_process<P: Policy>(cfg: &Config, policy: P, info: Option<ModelInfo>) -
         firmware: InProcessFirmware { runner, bus, stop: AtomicBool::new(false) },
         sim_bus,
         foreign_bus,
-        camera,
+        camera: InProcessCamera::new(camera),
     })
 }
 
