@@ -54,7 +54,7 @@ impl TractState {
     pub fn run(&mut self, dims: &[usize], data: &[f32]) -> Result<Vec<f32>, TractError> {
         let t = tract_ndarray::ArrayD::from_shape_vec(dims.to_vec(), data.to_vec()).map_err(te)?;
         let out = self.state.run(tvec![Tensor::from(t).into_tvalue()]).map_err(te)?;
-        let view = out[0].to_array_view::<f32>().map_err(te)?;
+        let view = out[0].to_plain_array_view::<f32>().map_err(te)?;
         Ok(view.iter().copied().collect())
     }
 }

@@ -7,8 +7,6 @@
 use std::fmt;
 use std::path::Path;
 
-use omnidrive_runtime::Model;
-
 use crate::compile::{CompileOptions, Compiled, compile_onnx};
 use crate::frames::{self, Agreement, Frame, compare, noise_frames, widen};
 use crate::ort::{OrtError, onnx_inputs, run_onnxruntime};

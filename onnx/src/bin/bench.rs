@@ -4,8 +4,10 @@
 //!
 //! ```text
 //! cargo run --release -p omnidrive-onnx --features bench --bin omnidrive-bench -- \
-//!     [--python .venv/bin/python] [--iters 200] [MODEL.onnx ...]
+//!     [--python .venv/bin/python] [--iters 200] [--plot out/bench/latency.png] [MODEL.onnx ...]
 //! ```
+//! The table is printed as Markdown and drawn as a PNG (one panel per model: median bar,
+//! minimum tick, ratio to onnxruntime).
 //! Without model arguments it exports the DisCoRL student (from ../shared/discorl, if
 //! present) and a generated 64×64 CustomCNN student with `python -m omnidrive.export`.
 //! onnxruntime is timed inside the venv's Python (`session.run` per call, which includes a
@@ -83,13 +85,15 @@ fn main() -> Res<()> {
     let mut python = root.join(".venv/bin/python");
     let mut iters = 200usize;
     let mut models: Vec<PathBuf> = Vec::new();
+    let mut plot = root.join("out/bench/latency.png");
     let mut args = std::env::args().skip(1);
     while let Some(a) = args.next() {
         match a.as_str() {
             "--python" => python = PathBuf::from(args.next().ok_or("--python needs a path")?),
             "--iters" => iters = args.next().ok_or("--iters needs a number")?.parse()?,
+            "--plot" => plot = PathBuf::from(args.next().ok_or("--plot needs a path")?),
             "-h" | "--help" => {
-                println!("omnidrive-bench [--python PY] [--iters N] [MODEL.onnx ...]");
+                println!("omnidrive-bench [--python PY] [--iters N] [--plot PNG] [MODEL.onnx ...]");
                 return Ok(());
             }
             _ => models.push(PathBuf::from(a)),
@@ -246,5 +250,63 @@ fn main() -> Res<()> {
             100.0 * gf / peak
         );
     }
+    plot_rows(&plot, &rows, iters)?;
+    println!("\nplot: {}", plot.display());
+    Ok(())
+}
+
+/// One panel per model: a bar per engine at its median latency, a black tick at its
+/// minimum, the ratio to onnxruntime's median as the label.
+fn plot_rows(path: &Path, rows: &[Row], iters: usize) -> Res<()> {
+    use plotters::prelude::*;
+    if let Some(d) = path.parent() {
+        std::fs::create_dir_all(d)?;
+    }
+    let mut models: Vec<&str> = Vec::new();
+    for r in rows {
+        if !models.contains(&r.model.as_str()) {
+            models.push(&r.model);
+        }
+    }
+    let root = BitMapBackend::new(path, (900, 300 * models.len().max(1) as u32)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let panels = root.split_evenly((models.len().max(1), 1));
+    for (panel, model) in panels.iter().zip(&models) {
+        let rs: Vec<&Row> = rows.iter().filter(|r| r.model == *model).collect();
+        let ort = rs.iter().find(|r| r.engine == "onnxruntime").map(|r| r.s.median_s);
+        let xmax = rs.iter().map(|r| r.s.median_s * 1e3).fold(0.0, f64::max) * 1.35;
+        let n = rs.len();
+        let mut chart = ChartBuilder::on(panel)
+            .caption(format!("{model}: single-thread latency, {iters} runs (bar = median, tick = min)"), ("sans-serif", 18))
+            .margin(10)
+            .x_label_area_size(30)
+            .y_label_area_size(110)
+            .build_cartesian_2d(0.0..xmax.max(1e-3), 0.0..n as f64)?;
+        chart
+            .configure_mesh()
+            .disable_y_mesh()
+            .y_labels(n)
+            .y_label_formatter(&|y| {
+                let i = (*y - 0.5).round() as usize;
+                rs.get(i).map(|r| r.engine.to_string()).unwrap_or_default()
+            })
+            .x_desc("ms")
+            .draw()?;
+        for (i, r) in rs.iter().enumerate() {
+            let y0 = i as f64 + 0.15;
+            let y1 = i as f64 + 0.85;
+            let med = r.s.median_s * 1e3;
+            let colour = if r.engine.starts_with("omnidrive") { BLUE.mix(0.7) } else { RGBColor(150, 150, 150).mix(0.9) };
+            chart.draw_series([Rectangle::new([(0.0, y0), (med, y1)], colour.filled())])?;
+            let min = r.s.min_s * 1e3;
+            chart.draw_series([PathElement::new(vec![(min, y0), (min, y1)], BLACK.stroke_width(3))])?;
+            let label = match ort {
+                Some(o) => format!("{med:.3} ms  ({:.2}x onnxruntime)", r.s.median_s / o),
+                None => format!("{med:.3} ms"),
+            };
+            chart.draw_series([Text::new(label, (med + xmax * 0.01, i as f64 + 0.35), ("sans-serif", 14))])?;
+        }
+    }
+    root.present()?;
     Ok(())
 }
