@@ -3,8 +3,10 @@
 //! ```text
 //! omnidrive eval --model student.odm --task TR --episodes 20 --seed 0
 //! omnidrive eval --teacher oracle --task TC --episodes 20
+//! omnidrive eval --teacher onnx:tr_teacher.onnx --task TR --episodes 20   # a policy on ground truth
 //! omnidrive pipeline --quick                # CI: tiny datasets, 1 epoch, sanity checks
 //! omnidrive pipeline --out out/pipeline     # full: the bundled student
+//! omnidrive pipeline --teacher TR=onnx:tr.onnx,TE=onnx:te.onnx   # plug in RL teachers
 //! ```
 //!
 //! The pipeline is DisCoRL's continual sequence: tasks arrive one at a time (TR, TC, TE);
@@ -13,8 +15,14 @@
 //! anywhere), `omnidrive compile` turns its ONNX export into a model blob, and every
 //! student and the teacher are evaluated on every task with the blob running in the
 //! omnidrive runtime inside the simulator: the forgetting matrix.
+//!
+//! Each task's teacher is its oracle unless `--teacher TASK=SPEC` names another one, e.g.
+//! an ONNX policy on the ground-truth state (`teacher_onnx`, layout in `ground_truth`).
+pub mod ground_truth;
 mod policy;
 mod report;
+pub mod teacher_onnx;
+pub mod teacher_spec;
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -23,13 +31,13 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail, ensure};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
-use omnidrive_sim::dataset::{DatasetConfig, SamplingMode, write_dataset};
+use omnidrive_sim::dataset::{DatasetConfig, SamplingMode, write_dataset_with};
 use omnidrive_sim::eval::{EvalPolicy, EvalReport, evaluate};
-use omnidrive_sim::teacher;
 use omnidrive_sim::{EnvConfig, Look, RenderConfig, Renderer, Task};
 
 pub use policy::{Choice, RuntimePolicy, TeacherPolicy};
 pub use report::Matrix;
+pub use teacher_spec::{TaskTeachers, TeacherSpec};
 
 /// `omnidrive eval`.
 #[derive(Args, Debug)]
@@ -37,7 +45,9 @@ pub struct EvalArgs {
     /// Compiled student (.odm) to run in the runtime.
     #[arg(long, conflicts_with = "teacher")]
     pub model: Option<PathBuf>,
-    /// Evaluate a ground-truth policy instead: oracle, random or walker.
+    /// Evaluate a ground-truth policy instead: oracle, random, walker, or onnx:PATH (an ONNX
+    /// policy on the ground-truth state float32 [1, 6] = robot x,y, object x,y, robot−object;
+    /// onnx-logits:PATH / onnx-probs:PATH say what it outputs; see docs/pipeline/teachers.md).
     #[arg(long)]
     pub teacher: Option<String>,
     /// Task: TR, TC, TE (paper reward) or TE-late.
@@ -133,10 +143,13 @@ pub fn eval(a: &EvalArgs) -> Result<()> {
             (Box::new(p), size, m.display().to_string())
         }
         (None, Some(t)) => {
-            let p = TeacherPolicy::new(teacher::by_name(t, task)?, a.choice, a.seed);
+            let spec: TeacherSpec = t.parse()?;
+            let p = TeacherPolicy::new(spec.build(task)?, a.choice, a.seed);
             (Box::new(p), a.render_size.unwrap_or(64), t.clone())
         }
-        _ => bail!("give exactly one of --model FILE.odm or --teacher oracle|random|walker"),
+        _ => bail!(
+            "give exactly one of --model FILE.odm or --teacher oracle|random|walker|onnx:PATH"
+        ),
     };
     let r = run_eval(policy.as_mut(), task, a.episodes, a.seed, &look, size)?;
     println!(
@@ -198,9 +211,17 @@ pub struct PipelineArgs {
     /// of the first ancestor folder that has one, then python3).
     #[arg(long)]
     pub python: Option<PathBuf>,
-    /// Resume after an interruption: reuse datasets and compiled stages already in OUT.
+    /// Resume after an interruption: reuse datasets and compiled stages already in OUT
+    /// (whatever teacher recorded them).
     #[arg(long)]
     pub resume: bool,
+    /// Teacher of a task, TASK=SPEC with SPEC one of oracle, random, walker, onnx:PATH,
+    /// onnx-logits:PATH, onnx-probs:PATH (a policy on the ground-truth state; see
+    /// docs/pipeline/teachers.md). Comma-separated or repeated, e.g.
+    /// --teacher TR=onnx:tr.onnx,TE=onnx:te.onnx; tasks not named keep their oracle. The
+    /// teacher records the task's dataset and is the reference row of the forgetting matrix.
+    #[arg(long = "teacher", value_name = "TASK=SPEC")]
+    pub teachers: Vec<String>,
 }
 
 struct Sizes {
@@ -337,16 +358,22 @@ pub fn pipeline(a: &PipelineArgs) -> Result<()> {
     let sz = a.sizes();
     let tasks = Task::PAPER;
     let mode: SamplingMode = a.sampling.parse()?;
+    let teachers = TaskTeachers::parse(&a.teachers, &tasks)?;
+    // load every ONNX teacher up front: a bad file fails before hours of work
+    for task in tasks {
+        teachers.get(task).build(task)?;
+    }
     let look = look(&a.assets)?;
     let py = python(&a.python);
     let exe =
         std::env::current_exe().context("locating the omnidrive binary for `omnidrive compile`")?;
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     println!(
-        "pipeline: {} · {} episodes/task ({}) · {} epochs · {}x{} student · {} eval episodes · seed {} · out {}",
+        "pipeline: {} · {} episodes/task ({}) · teachers {} · {} epochs · {}x{} student · {} eval episodes · seed {} · out {}",
         if a.quick { "quick" } else { "full" },
         sz.episodes,
         a.sampling,
+        teachers.describe(&tasks),
         sz.epochs,
         a.size,
         a.size,
@@ -374,13 +401,17 @@ pub fn pipeline(a: &PipelineArgs) -> Result<()> {
             cfg.render = RenderConfig::new(a.size, a.size);
             let total = sz.episodes as u64 * u64::from(EnvConfig::new(*task).max_steps);
             let pb = dataset_bar(total, &format!("stage {n}/3 dataset {}", task.name()));
-            let s = write_dataset(&cfg, &look, &mut |done, _| pb.set_position(done))?;
+            let mut teacher = teachers.get(*task).build(*task)?;
+            let s = write_dataset_with(&cfg, &look, teacher.as_mut(), &mut |done, _| {
+                pb.set_position(done)
+            })?;
             pb.finish_and_clear();
             println!(
-                "stage {n}/3: dataset {} ({} frames, {} episodes, teacher mean reward {:.1})",
+                "stage {n}/3: dataset {} ({} frames, {} episodes, teacher {}, mean reward {:.1})",
                 ds.display(),
                 s.rows,
                 s.episodes,
+                teacher.name(),
                 s.mean_reward
             );
         }
@@ -469,18 +500,25 @@ pub fn pipeline(a: &PipelineArgs) -> Result<()> {
             m.put(&name, task.name(), &r);
         }
     }
+    // each task's own teacher on it (the reference of the % table)
+    let teacher_row = if teachers.all_oracle() {
+        "teacher (oracle)".to_string()
+    } else {
+        format!("teacher ({})", teachers.describe(&tasks))
+    };
     for task in tasks {
-        let mut p = TeacherPolicy::new(teacher::by_name("oracle", task)?, Choice::Argmax, a.seed);
+        let mut p = TeacherPolicy::new(teachers.get(task).build(task)?, Choice::Argmax, a.seed);
         let r = run_eval(&mut p, task, sz.eval_episodes, a.seed, &look, a.size)?;
         println!(
-            "eval: teacher (oracle) on {}: {:.1} ± {:.1}",
+            "eval: {} on {}: {:.1} ± {:.1}",
+            p.name(),
             task.name(),
             r.reward.mean,
             r.reward.std
         );
-        m.put("teacher (oracle)", task.name(), &r);
+        m.put(&teacher_row, task.name(), &r);
     }
-    m.set_teacher("teacher (oracle)");
+    m.set_teacher(&teacher_row);
     timings.insert("eval_s".into(), t0.elapsed().as_secs_f64().into());
     timings.insert("total_s".into(), t_all.elapsed().as_secs_f64().into());
     m.meta
@@ -493,6 +531,14 @@ pub fn pipeline(a: &PipelineArgs) -> Result<()> {
     m.meta.insert("size".into(), a.size.into());
     m.meta.insert("sampling".into(), a.sampling.clone().into());
     m.meta.insert("loss".into(), a.loss.clone().into());
+    m.meta.insert(
+        "teachers".into(),
+        tasks
+            .iter()
+            .map(|t| (t.name().to_string(), teachers.get(*t).to_string().into()))
+            .collect::<serde_json::Map<_, _>>()
+            .into(),
+    );
     m.meta.insert(
         "look".into(),
         a.assets

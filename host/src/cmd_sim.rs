@@ -5,6 +5,7 @@
 //! ```text
 //! omnidrive sim episode --task TC --seed 3 --out /tmp/tc          # reward + PNGs
 //! omnidrive sim dataset --task TR --episodes 50 --out data/tr_oracle [--mode walker] [--assets ../shared/discorl]
+//! omnidrive sim dataset --task TR --episodes 50 --out data/tr_rl --teacher onnx:tr_teacher.onnx
 //! omnidrive sim merge --out data/merged data/tr_oracle data/tc_oracle data/te_oracle
 //! omnidrive sim frames --out docs/sim [--assets ../shared/discorl]
 //! ```
@@ -12,7 +13,7 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use clap::{Args, Subcommand};
-use omnidrive_sim::dataset::{DatasetConfig, SamplingMode, merge_datasets, write_dataset};
+use omnidrive_sim::dataset::{DatasetConfig, SamplingMode, merge_datasets, write_dataset_with};
 use omnidrive_sim::episode::scene_of;
 use omnidrive_sim::plot::{frame_strip_png, trajectory_png};
 use omnidrive_sim::progress::Progress;
@@ -20,6 +21,8 @@ use omnidrive_sim::rng::SimRng;
 use omnidrive_sim::runner::run_episode;
 use omnidrive_sim::teacher::{self, Selection};
 use omnidrive_sim::{Action, Env, EnvConfig, Look, RenderConfig, Renderer, Task};
+
+use crate::cmd_pipeline::TeacherSpec;
 
 /// `omnidrive sim` arguments.
 #[derive(Args, Debug)]
@@ -64,8 +67,9 @@ struct Common {
 struct EpisodeArgs {
     #[command(flatten)]
     common: Common,
-    /// Policy: oracle, random or walker.
-    #[arg(long, default_value = "oracle")]
+    /// Policy: oracle, random, walker or onnx:PATH (an ONNX policy on the ground-truth
+    /// state; see docs/pipeline/teachers.md).
+    #[arg(long, visible_alias = "teacher", default_value = "oracle")]
     policy: String,
     /// Episodes to run.
     #[arg(long, default_value_t = 1)]
@@ -85,10 +89,16 @@ struct DatasetArgs {
     /// Episodes to record.
     #[arg(long, default_value_t = 10)]
     episodes: u32,
-    /// Sampling: on-policy (oracle acts), walker (grid walker acts, oracle labels), random.
+    /// Sampling: on-policy (the teacher acts), walker (grid walker acts, the teacher labels),
+    /// random.
     #[arg(long, default_value = "on-policy")]
     mode: String,
-    /// Take the oracle's argmax instead of sampling (on-policy mode).
+    /// Teacher that labels (and on-policy drives): oracle (the task's), random, walker, or
+    /// onnx:PATH (an ONNX policy on the ground-truth state; onnx-logits:/onnx-probs: say
+    /// what it outputs). Recorded as `teacher` in dataset_config.json.
+    #[arg(long, default_value = "oracle")]
+    teacher: String,
+    /// Take the teacher's argmax instead of sampling (on-policy mode).
     #[arg(long)]
     greedy: bool,
     /// Dataset folder (its name prefixes images_path); must not exist or be empty.
@@ -160,10 +170,11 @@ fn episode(a: &EpisodeArgs) -> anyhow::Result<()> {
     } else {
         Selection::Greedy
     };
+    let spec: TeacherSpec = a.policy.parse()?;
     let mut total = 0.0;
     for i in 0..a.episodes {
         let seed = a.common.seed + i as u64;
-        let mut t = teacher::by_name(&a.policy, task)?;
+        let mut t = spec.build(task)?;
         let ep = run_episode(cfg, seed, t.as_mut(), sel)?;
         total += ep.total_reward;
         println!(
@@ -173,7 +184,7 @@ fn episode(a: &EpisodeArgs) -> anyhow::Result<()> {
         let traj = a.out.join(format!("trajectory_{}_{seed}.png", task.name()));
         trajectory_png(&traj, task, &ep)?;
         // frame strip: replay the same episode, keep 6 frames spread over it
-        let mut t = teacher::by_name(&a.policy, task)?;
+        let mut t = spec.build(task)?;
         let mut env = Env::new(cfg, seed)?;
         let mut rng = SimRng::from_seed(seed ^ 0xA5A5_5A5A_0F0F_F0F0);
         let mut render_rng = SimRng::from_seed(seed).fork(0xF4A3);
@@ -209,6 +220,7 @@ fn episode(a: &EpisodeArgs) -> anyhow::Result<()> {
 fn dataset(a: &DatasetArgs) -> anyhow::Result<()> {
     let task: Task = a.common.task.parse()?;
     let mode: SamplingMode = a.mode.parse()?;
+    let mut teacher = a.teacher.parse::<TeacherSpec>()?.build(task)?;
     let look = look(&a.common.assets)?;
     let cfg = DatasetConfig {
         mode,
@@ -221,8 +233,10 @@ fn dataset(a: &DatasetArgs) -> anyhow::Result<()> {
         short_episodes: a.common.short_episodes,
         ..DatasetConfig::new(a.out.clone(), task, a.episodes, a.common.seed)
     };
-    let bar = Progress::new(format!("{task} {}", a.mode));
-    let s = write_dataset(&cfg, &look, &mut |done, total| bar.update(done, total))?;
+    let bar = Progress::new(format!("{task} {} {}", a.mode, teacher.name()));
+    let s = write_dataset_with(&cfg, &look, teacher.as_mut(), &mut |done, total| {
+        bar.update(done, total)
+    })?;
     bar.finish();
     println!(
         "{}: {} episodes, {} rows, mean episode reward {:.1}",

@@ -7,6 +7,7 @@
 //!                                     episode_starts bool (N,)
 //! NAME/ground_truth.npz               target_positions float64 (E,2),
 //!                                     ground_truth_states float64 (N,2),
+//!                                     object_positions float64 (N,2),
 //!                                     images_path <U (N,) "NAME/record_000/frame000000"
 //! NAME/dataset_config.json            relative_pos, max_dist + what made the dataset
 //! NAME/env_globals.json               the environment constants
@@ -17,6 +18,13 @@
 //! Sampling modes: on-policy (the teacher acts), grid walker (the walker acts, the
 //! teacher's action and probabilities are recorded, robot starts at (−0.65, 0.65)),
 //! random (uniform random actions, recorded with uniform probabilities).
+//!
+//! `object_positions` is omnidrive's addition (robotics-rl-srl's loaders ignore unknown
+//! keys): the task object at each observation (TR target, TC centre, TE chaser). The saver
+//! only keeps the object's position at reset (`target_positions`), which is stale for the
+//! moving TE chaser; a ground-truth teacher fitted on a dataset needs the per-step value.
+//! The teacher is the task's oracle by default; [`write_dataset_with`] takes any
+//! [`Teacher`] (e.g. an ONNX policy on ground-truth state) and records its name.
 use std::fs;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
@@ -142,6 +150,8 @@ struct Columns {
     starts: Vec<bool>,
     targets: Vec<Point2>,
     states: Vec<Point2>,
+    /// Per-step task object; empty for merged datasets whose sources lack it.
+    objects: Vec<Point2>,
     paths: Vec<String>,
 }
 
@@ -179,10 +189,34 @@ fn save_jpeg(frame: &Frame, path: &Path, quality: u8) -> SimResult<()> {
     })
 }
 
-/// Records a dataset. `progress(done_steps, total_steps)` is called after every step.
+/// Records a dataset with the task's oracle as teacher. `progress(done_steps,
+/// total_steps)` is called after every step.
 pub fn write_dataset(
     cfg: &DatasetConfig,
     look: &Look,
+    progress: &mut dyn FnMut(u64, u64),
+) -> SimResult<DatasetSummary> {
+    write_dataset_with(cfg, look, &mut Oracle::new(cfg.task), progress)
+}
+
+/// A teacher distribution that cannot be stored as `actions_proba`.
+fn check_probabilities(p: &[f64; 4]) -> Result<(), String> {
+    if p.iter().any(|v| !v.is_finite() || *v < 0.0) {
+        return Err(format!("non-finite or negative probabilities {p:?}"));
+    }
+    let s: f64 = p.iter().sum();
+    if (s - 1.0).abs() > 1e-4 {
+        return Err(format!("probabilities {p:?} sum to {s}, not 1"));
+    }
+    Ok(())
+}
+
+/// Records a dataset labelled (and, on-policy, driven) by `teacher`; its
+/// [`Teacher::name`] is stored as `teacher` in `dataset_config.json`.
+pub fn write_dataset_with(
+    cfg: &DatasetConfig,
+    look: &Look,
+    teacher: &mut dyn Teacher,
     progress: &mut dyn FnMut(u64, u64),
 ) -> SimResult<DatasetSummary> {
     cfg.validate()?;
@@ -194,7 +228,6 @@ pub fn write_dataset(
         short_episodes: cfg.short_episodes,
         ..EnvConfig::new(cfg.task)
     };
-    let mut oracle = Oracle::new(cfg.task);
     let mut random = RandomPolicy;
     let walker = GridWalker::default();
     let mut cols = Columns::default();
@@ -229,6 +262,7 @@ pub fn write_dataset(
             )?;
             cols.paths.push(format!("{name}/{record}/frame{step:06}"));
             cols.states.push(env.world().reported.pos);
+            cols.objects.push(env.world().object);
             Ok(())
         };
         cols.starts.push(true);
@@ -245,11 +279,11 @@ pub fn write_dataset(
         loop {
             let (probs, act) = match cfg.mode {
                 SamplingMode::OnPolicy => {
-                    let p = oracle.probabilities(&env);
+                    let p = teacher.probabilities(&env);
                     (p, select(&p, cfg.selection, &mut rng))
                 }
                 SamplingMode::GridWalker => {
-                    let p = oracle.probabilities(&env);
+                    let p = teacher.probabilities(&env);
                     (p, walker.action_at(env.steps()))
                 }
                 SamplingMode::Random => {
@@ -257,6 +291,13 @@ pub fn write_dataset(
                     (p, select(&p, Selection::Sample, &mut rng))
                 }
             };
+            check_probabilities(&probs).map_err(|why| SimError::Dataset {
+                path: cfg.dir.clone(),
+                reason: format!(
+                    "teacher `{}` at episode {ep}, step {step}: {why}",
+                    teacher.name()
+                ),
+            })?;
             let recorded: Action = if cfg.mode == SamplingMode::GridWalker {
                 select(&probs, Selection::Greedy, &mut rng)
             } else {
@@ -285,7 +326,11 @@ pub fn write_dataset(
         }
     }
     write_arrays(&cfg.dir, cfg.task, &cols)?;
-    write_config(cfg, &name)?;
+    let labeller = match cfg.mode {
+        SamplingMode::Random => random.name(),
+        _ => teacher.name(),
+    };
+    write_config(cfg, &name, &labeller)?;
     Ok(DatasetSummary {
         dir: cfg.dir.clone(),
         rows: cols.actions.len(),
@@ -349,6 +394,10 @@ fn write_npz_files(dir: &Path, c: &Columns, int_rewards: bool) -> SimResult<()> 
         .map_err(|e| npz_err(&p, e))?;
     npz.add_array("ground_truth_states", &points(&c.states))
         .map_err(|e| npz_err(&p, e))?;
+    if !c.objects.is_empty() {
+        npz.add_array("object_positions", &points(&c.objects))
+            .map_err(|e| npz_err(&p, e))?;
+    }
     npz.add_array("images_path", &UnicodeArray(c.paths.clone()))
         .map_err(|e| npz_err(&p, e))?;
     npz.finish().map_err(|e| npz_err(&p, e))?;
@@ -360,13 +409,14 @@ fn write_json(path: &Path, v: &serde_json::Value) -> SimResult<()> {
     fs::write(path, s).map_err(|e| SimError::io(path, e))
 }
 
-fn write_config(cfg: &DatasetConfig, name: &str) -> SimResult<()> {
+fn write_config(cfg: &DatasetConfig, name: &str, teacher: &str) -> SimResult<()> {
     let conf = json!({
         "relative_pos": false,
         "max_dist": "0",
         "name": name,
         "task": cfg.task.name(),
         "policy": cfg.mode.name(),
+        "teacher": teacher,
         "seed": cfg.seed,
         "episodes": cfg.episodes,
         "img_shape": [cfg.render.height, cfg.render.width, 3],
@@ -408,6 +458,7 @@ pub fn merge_datasets(sources: &[PathBuf], out: &Path) -> SimResult<DatasetSumma
     let name = dataset_name(out);
     let mut c = Columns::default();
     let mut int_rewards = true;
+    let mut all_objects = true;
     let mut record_base = 0usize;
     let mut src_info = Vec::new();
     for src in sources {
@@ -438,8 +489,15 @@ pub fn merge_datasets(sources: &[PathBuf], out: &Path) -> SimResult<DatasetSumma
         let states: Array2<f64> = g
             .by_name("ground_truth_states.npy")
             .map_err(|e| npz_err(&gt, e))?;
+        // optional (robotics-rl-srl's own datasets lack it): kept only if every source has it
+        let objects: Option<Array2<f64>> = g.by_name("object_positions.npy").ok();
         let n = actions.len();
-        if proba.nrows() != n || starts.len() != n || rewards.len() != n || states.nrows() != n {
+        if proba.nrows() != n
+            || starts.len() != n
+            || rewards.len() != n
+            || states.nrows() != n
+            || objects.as_ref().is_some_and(|o| o.nrows() != n)
+        {
             return Err(SimError::Dataset {
                 path: src.clone(),
                 reason: format!("column lengths differ ({n} actions)"),
@@ -503,9 +561,18 @@ pub fn merge_datasets(sources: &[PathBuf], out: &Path) -> SimResult<DatasetSumma
             .extend(targets.rows().into_iter().map(|r| Point2::new(r[0], r[1])));
         c.states
             .extend(states.rows().into_iter().map(|r| Point2::new(r[0], r[1])));
+        match objects {
+            Some(o) if all_objects => c
+                .objects
+                .extend(o.rows().into_iter().map(|r| Point2::new(r[0], r[1]))),
+            _ => all_objects = false,
+        }
         src_info.push(
             json!({ "path": src.display().to_string(), "rows": n, "episodes": records.len() }),
         );
+    }
+    if !all_objects {
+        c.objects.clear();
     }
     write_npz_files(out, &c, int_rewards)?;
     write_json(
@@ -520,4 +587,93 @@ pub fn merge_datasets(sources: &[PathBuf], out: &Path) -> SimResult<DatasetSumma
         episodes,
         mean_reward: mean,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A teacher that always prefers +x, or returns NaN when `broken`.
+    struct Fixed {
+        broken: bool,
+    }
+
+    impl Teacher for Fixed {
+        fn name(&self) -> String {
+            "fixed-test".into()
+        }
+        fn probabilities(&mut self, _env: &Env) -> [f64; 4] {
+            if self.broken {
+                [f64::NAN; 4]
+            } else {
+                [0.7, 0.1, 0.1, 0.1]
+            }
+        }
+    }
+
+    fn cfg(dir: &Path, task: Task) -> DatasetConfig {
+        DatasetConfig {
+            render: RenderConfig::new(16, 16),
+            selection: Selection::Greedy,
+            short_episodes: true,
+            ..DatasetConfig::new(dir, task, 1, 3)
+        }
+    }
+
+    #[test]
+    fn records_the_moving_chaser_and_the_teacher_name() {
+        let dir = std::env::temp_dir().join(format!("omnidrive-ds-te-{}", std::process::id()));
+        let _ = fs::remove_dir_all(&dir);
+        let s = write_dataset_with(
+            &cfg(&dir, Task::Escape(crate::task::EscapeVariant::Paper)),
+            &Look::procedural(),
+            &mut Fixed { broken: false },
+            &mut |_, _| {},
+        )
+        .expect("dataset");
+        let mut g = read_npz(&dir.join("ground_truth.npz")).expect("npz");
+        let objects: Array2<f64> = g.by_name("object_positions.npy").expect("object_positions");
+        let targets: Array2<f64> = g.by_name("target_positions.npy").expect("targets");
+        assert_eq!(objects.nrows(), s.rows);
+        // row 0 is the reset position (= target_positions), later rows follow the chaser,
+        // which takes a 0.05 m step after every agent step
+        assert_eq!(objects.row(0), targets.row(0));
+        let moved =
+            (objects[[1, 0]] - objects[[0, 0]]).abs() + (objects[[1, 1]] - objects[[0, 1]]).abs();
+        assert!(
+            (moved - 0.05).abs() < 1e-9,
+            "chaser moved {moved} m in one step"
+        );
+        let conf: serde_json::Value = serde_json::from_str(
+            &fs::read_to_string(dir.join("dataset_config.json")).expect("config"),
+        )
+        .expect("json");
+        assert_eq!(conf["teacher"], "fixed-test");
+        let pre = read_npz(&dir.join("preprocessed_data.npz"));
+        let actions: Array1<i64> = pre.expect("npz").by_name("actions.npy").expect("actions");
+        assert!(
+            actions.iter().all(|&a| a == 0),
+            "greedy on [0.7, 0.1, 0.1, 0.1] is always +x"
+        );
+        let _ = fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_teacher_returning_nan_is_a_dataset_error_naming_it() {
+        let dir = std::env::temp_dir().join(format!("omnidrive-ds-nan-{}", std::process::id()));
+        let _ = fs::remove_dir_all(&dir);
+        let e = write_dataset_with(
+            &cfg(&dir, Task::Reach),
+            &Look::procedural(),
+            &mut Fixed { broken: true },
+            &mut |_, _| {},
+        )
+        .expect_err("NaN must be refused");
+        let msg = e.to_string();
+        assert!(
+            msg.contains("fixed-test") && msg.contains("non-finite"),
+            "{msg}"
+        );
+        let _ = fs::remove_dir_all(&dir);
+    }
 }

@@ -1,5 +1,6 @@
 //! The policies `omnidrive eval` and the pipeline score: a compiled student running in the
-//! omnidrive runtime (exactly the code the robot runs) and a ground-truth teacher.
+//! omnidrive runtime (exactly the code the robot runs) and a ground-truth teacher (an oracle
+//! or an ONNX policy on the ground-truth state, see `teacher_onnx`).
 use std::path::Path;
 
 use anyhow::{Context, Result, bail};
@@ -130,7 +131,10 @@ impl EvalPolicy for TeacherPolicy {
     fn act(&mut self, _frame: &Frame, env: &Env) -> Result<Action, String> {
         let p = self.teacher.probabilities(env);
         if p.iter().any(|v| !v.is_finite()) {
-            return Err(format!("teacher returned non-finite probabilities {p:?}"));
+            return Err(format!(
+                "teacher `{}` returned non-finite probabilities {p:?} (an ONNX teacher logs why)",
+                self.teacher.name()
+            ));
         }
         Ok(select(&p, self.selection, &mut self.rng))
     }
