@@ -2,8 +2,8 @@
 its ONNX export, and the exported file driving `omnidrive eval` / `omnidrive sim dataset`
 through `--teacher onnx:PATH` (the Rust OnnxStateTeacher on omnidrive-onnx's interpreter).
 
-The closed-loop test needs the `omnidrive` binary: $OMNIDRIVE_BIN (set by
-scripts/test.d/55-teacher.sh), else target*/{release,debug}/omnidrive of the checkout.
+The closed-loop tests need the `omnidrive` binary: $OMNIDRIVE_BIN (set by
+scripts/test.d/55-teacher.sh), else $CARGO_TARGET_DIR (or target)/{release,debug}/omnidrive.
 
 Measured on the dev machine (2 loaded cores, debug build): datasets TR on-policy 10 episodes
 (seed 100) + grid walker 2 episodes (seed 200), 3012 states; fit 40 epochs in ~2 s, held-out
@@ -43,9 +43,7 @@ def omnidrive_bin() -> Path:
         p = Path(env)
         assert p.is_file(), f"OMNIDRIVE_BIN={env} does not exist"
         return p
-    dirs = [Path(os.environ["CARGO_TARGET_DIR"])] if os.environ.get("CARGO_TARGET_DIR") else []
-    dirs += sorted(ROOT.glob("target*"))
-    for d in dirs:
+    for d in (Path(os.environ.get("CARGO_TARGET_DIR") or ROOT / "target"),):
         for prof in ("release", "debug"):
             p = d / prof / "omnidrive"
             if p.is_file():
@@ -225,3 +223,22 @@ def test_cli_fit_writes_the_onnx_and_its_log(datasets, tmp_path):
     assert log["onnxruntime_max_abs_diff"] < 1e-4
     ok("eval", "--teacher", f"onnx:{out}", "--task", "TR", "--episodes", "1")
     assert teacher_main(["fit", "--data", str(tmp_path / "missing"), "--out", str(out)]) == 2
+
+
+def test_a_relative_state_policy_runs_through_the_adapter(tmp_path):
+    # robotics-rl-srl's ground-truth agents see robot - target only: move against it
+    torch.manual_seed(0)
+    inner = torch.nn.Linear(2, 4)
+    with torch.no_grad():
+        inner.weight.copy_(torch.tensor([[-10.0, 0.0], [10.0, 0.0], [0.0, -10.0], [0.0, 10.0]]))
+        inner.bias.zero_()
+    out = tmp_path / "rel_teacher.onnx"
+    adapter = RelativeStateAdapter(inner)
+    export_teacher(adapter, out)
+    assert check_export(adapter, out, np.random.default_rng(0).uniform(-0.8, 0.8, (20, 6))) < 1e-5
+    j = tmp_path / "rel.json"
+    ok("eval", "--teacher", f"onnx:{out}", "--task", "TR", "--episodes", "3", "--seed", str(EVAL_SEED),
+       "--json", str(j))
+    oracle = _eval("oracle", tmp_path, "oracle_rel")
+    # greedy descent on robot - target is the TR oracle's choice away from the walls
+    assert json.loads(j.read_text())["mean"] >= MIN_FRACTION_OF_ORACLE * np.mean(oracle["rewards"][:3])

@@ -125,6 +125,20 @@ impl std::fmt::Display for TeacherSpec {
 }
 
 impl TeacherSpec {
+    /// Short name for tables: the built-in name, or `onnx:FILE_NAME` (as the loaded teacher
+    /// names itself).
+    pub fn short(&self) -> String {
+        match self {
+            TeacherSpec::Builtin(n) => n.clone(),
+            TeacherSpec::Onnx { path, .. } => format!(
+                "onnx:{}",
+                path.file_name()
+                    .map(|f| f.to_string_lossy().into_owned())
+                    .unwrap_or_else(|| path.display().to_string())
+            ),
+        }
+    }
+
     /// Whether this is the task's oracle.
     pub fn is_oracle(&self) -> bool {
         matches!(self, TeacherSpec::Builtin(n) if n == "oracle")
@@ -188,11 +202,11 @@ impl TaskTeachers {
         self.0.values().all(TeacherSpec::is_oracle)
     }
 
-    /// `TR: …, TC: …, TE: …` for `tasks`, for table names and metadata.
+    /// `TR …, TC …, TE …` (short names) for `tasks`, for table rows and progress lines.
     pub fn describe(&self, tasks: &[Task]) -> String {
         tasks
             .iter()
-            .map(|t| format!("{} {}", t.name(), self.get(*t)))
+            .map(|t| format!("{} {}", t.name(), self.get(*t).short()))
             .collect::<Vec<_>>()
             .join(", ")
     }
@@ -237,18 +251,18 @@ mod tests {
         let tasks = Task::PAPER;
         let t = TaskTeachers::parse(
             &[
-                "TR=onnx:tr.onnx,TE=onnx-logits:te.onnx".into(),
+                "TR=onnx:a/tr.onnx,TE=onnx-logits:te.onnx".into(),
                 "TC=oracle".into(),
             ],
             &tasks,
         )
         .expect("parse");
-        assert_eq!(t.get(Task::Reach).to_string(), "onnx:tr.onnx");
+        assert_eq!(t.get(Task::Reach).to_string(), "onnx:a/tr.onnx");
         assert!(t.get(Task::Circle).is_oracle());
         assert!(!t.all_oracle());
         assert_eq!(
             t.describe(&tasks),
-            "TR onnx:tr.onnx, TC oracle, TE onnx-logits:te.onnx"
+            "TR onnx:tr.onnx, TC oracle, TE onnx:te.onnx"
         );
         let none = TaskTeachers::parse(&[], &tasks).expect("empty");
         assert!(none.all_oracle() && none.get(tasks[2]).is_oracle());
