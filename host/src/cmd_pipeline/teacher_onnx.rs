@@ -253,16 +253,15 @@ fn as_importable(model: &ModelProto) -> Result<ModelProto, OnnxTeacherError> {
     );
     if let Some(TypeValue::TensorType(t)) =
         g.input[idx].r#type.as_mut().and_then(|t| t.value.as_mut())
+        && let Some(s) = t.shape.as_mut()
     {
-        if let Some(s) = t.shape.as_mut() {
-            s.dim = [1i64, 3, 1, 2]
-                .iter()
-                .map(|&v| Dimension {
-                    value: Some(DimValue::DimValue(v)),
-                    ..Default::default()
-                })
-                .collect();
-        }
+        s.dim = [1i64, 3, 1, 2]
+            .iter()
+            .map(|&v| Dimension {
+                value: Some(DimValue::DimValue(v)),
+                ..Default::default()
+            })
+            .collect();
     }
     let flat = format!("{name}__omnidrive_state");
     for n in &mut g.node {
@@ -359,10 +358,10 @@ impl OnnxStateTeacher {
         declared: Option<OutputKind>,
     ) -> Result<OnnxStateTeacher, OnnxTeacherError> {
         let md = metadata_map(model);
-        if let Some(l) = md.get(META_LAYOUT) {
-            if l != STATE_LAYOUT {
-                return Err(OnnxTeacherError::Layout(l.clone()));
-            }
+        if let Some(l) = md.get(META_LAYOUT)
+            && l != STATE_LAYOUT
+        {
+            return Err(OnnxTeacherError::Layout(l.clone()));
         }
         let graph = import(&as_importable(model)?, &ImportOptions::default())
             .map_err(OnnxTeacherError::Import)?;
