@@ -8,6 +8,7 @@
 //! omnidrive sim dataset --task TR --episodes 50 --out data/tr_rl --teacher onnx:tr_teacher.onnx
 //! omnidrive sim merge --out data/merged data/tr_oracle data/tc_oracle data/te_oracle
 //! omnidrive sim frames --out docs/sim [--assets ../shared/discorl]
+//! omnidrive sim robot --can vcan0                                  # virtual ODrives in real time
 //! ```
 use std::path::PathBuf;
 
@@ -42,6 +43,9 @@ enum SimCmd {
     /// Write one sample frame per task (64 and 224 px) in the procedural look and, with
     /// --assets, in the original look.
     Frames(FramesArgs),
+    /// The simulated robot on a CAN bus in real time (three virtual ODrive nodes + the
+    /// robot they drive), for the firmware with `--clock monotonic` and host tools.
+    Robot(crate::cmd_sim_robot::RobotArgs),
 }
 
 #[derive(Args, Debug)]
@@ -153,6 +157,7 @@ pub fn run(args: &SimArgs) -> anyhow::Result<()> {
             Ok(())
         }
         SimCmd::Frames(a) => frames(a),
+        SimCmd::Robot(a) => crate::cmd_sim_robot::robot(a),
     }
 }
 

@@ -6,6 +6,8 @@ mod cmd_hil;
 mod cmd_model;
 mod cmd_pipeline;
 mod cmd_sim;
+mod cmd_sim_robot;
+mod cmd_soak;
 
 mod bus;
 mod cmd_flash;
@@ -34,6 +36,8 @@ enum Command {
     Demo(cmd_demo::DemoArgs),
     /// HIL scenario runner: fault scenarios (stop latency, virtual ms) and task episodes.
     Hil(cmd_hil::HilArgs),
+    /// Real-time soak benchmark: deadline misses, frame -> CAN latency, RSS drift.
+    Soak(cmd_soak::SoakArgs),
     /// Decode CAN traffic (live bus or candump -L log) with the project's DBC names.
     Monitor(cmd_monitor::MonitorArgs),
     /// Feed a lockstep recording back into the firmware; check its CAN output bit for bit.
@@ -67,6 +71,7 @@ fn main() -> anyhow::Result<()> {
         Command::Verify(a) => cmd_model::verify(&a),
         Command::Demo(a) => cmd_demo::demo(&a),
         Command::Hil(a) => cmd_hil::hil(&a),
+        Command::Soak(a) => cmd_soak::soak(&a),
         Command::Monitor(a) => cmd_monitor::monitor(&a),
         Command::Replay(a) => cmd_replay::run(&a),
         Command::Record(a) => cmd_record::record(&a),

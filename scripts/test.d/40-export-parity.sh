@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Export parity: PyTorch -> ONNX (pytest: onnx.checker, onnxruntime vs PyTorch vs the
-# DisCoRL reference logits), then ONNX -> blob -> runtime (and the f64 interpreter; tract with
-# OMNIDRIVE_TRACT=1) vs the same references (cargo test of omnidrive-onnx). DisCoRL cases skip, with the reason printed,
+# DisCoRL reference logits), then ONNX -> blob -> runtime, the f64 interpreter and tract vs
+# the same references (cargo test of omnidrive-onnx; OMNIDRIVE_TRACT=0 leaves tract out). DisCoRL cases skip, with the reason printed,
 # only when ../shared/discorl is absent; the generated models always run.
 set -euo pipefail
 root=$(cd "$(dirname "$0")/../.." && pwd)
@@ -29,8 +29,9 @@ else
 fi
 
 echo "--- cargo test: compile + runtime parity (DisCoRL + generated student)"
-# tract parity: OMNIDRIVE_TRACT=1 adds `--release --features tract` (a 7-17 min build).
-if [ "${OMNIDRIVE_TRACT:-0}" = 1 ]; then
+# tract parity (default on): `--release --features tract`, a 7-17 min cold build on two
+# cores that nothing else in the workspace needs; OMNIDRIVE_TRACT=0 skips it.
+if [ "${OMNIDRIVE_TRACT:-1}" = 1 ]; then
   extra=(--release --features tract)
 else
   extra=()

@@ -24,19 +24,27 @@ if [ "$rc" -eq 5 ]; then
 fi
 [ "$rc" -eq 0 ] || exit "$rc"
 
-# The live tests over a real SocketCAN vcan0 (a VM here), against the Python fake
-# firmware until the firmware + simulator HIL target is runnable
-# (OMNIDRIVE_LIVE_TARGET=hil, see host/python/tests/live/test_live_bridge.py).
-# OMNIDRIVE_BRIDGE_LIVE=0 skips this part.
+# The live tests over a real SocketCAN vcan0 (a VM here) against the real firmware binary
+# (`--clock monotonic`) and the simulated robot's ODrive nodes in real time
+# (`omnidrive sim robot --can vcan0`), both started by the test fixture
+# (host/python/tests/live/test_live_bridge.py). OMNIDRIVE_BRIDGE_LIVE=0 skips this part;
+# OMNIDRIVE_LIVE_TARGET=fake runs them against the Python fake firmware instead.
 if [ "${OMNIDRIVE_BRIDGE_LIVE:-1}" = 1 ]; then
+  echo "45-python-bridge: building omnidrive + omnidrive-firmware for the live tests"
+  cargo build --locked -q -p omnidrive-host -p omnidrive-firmware
+  target=$(cargo metadata --locked --format-version 1 --no-deps | python3 -c 'import json,sys; print(json.load(sys.stdin)["target_directory"])')
   log=$(mktemp)
   trap 'rm -f "$log"' EXIT
   set +e
-  OMNIDRIVE_LIVE_TARGET=fake tests/vm/run-in-vm "$py" -m pytest -q -rs -s -p no:cacheprovider \
+  OMNIDRIVE_LIVE_TARGET="${OMNIDRIVE_LIVE_TARGET:-hil}" \
+  OMNIDRIVE_LIVE_FIRMWARE="$target/debug/omnidrive-firmware" \
+  OMNIDRIVE_LIVE_SIM_CMD="$target/debug/omnidrive sim robot --can vcan0 --report-every 5" \
+    tests/vm/run-in-vm "$py" -m pytest -q -rs -s -p no:cacheprovider \
     --rootdir "$root/host/python" "$root/host/python/tests/live" 2>&1 | tee "$log"
   rc=${PIPESTATUS[0]}
   set -e
   [ "$rc" -eq 0 ] || { echo "45-python-bridge: live tests on vcan0 failed (exit $rc)"; exit 1; }
-  grep -Eq '^3 passed' "$log" || { echo "45-python-bridge: live tests did not all run (see the skip reasons above)"; exit 1; }
-  echo "45-python-bridge: live tests passed on SocketCAN vcan0 (fake firmware target)"
+  want=4; [ "${OMNIDRIVE_LIVE_TARGET:-hil}" = fake ] && want=3   # the camera env test needs the simulator
+  grep -Eq "^$want passed" "$log" || { echo "45-python-bridge: live tests did not all run (want $want passed; see the skip reasons above)"; exit 1; }
+  echo "45-python-bridge: live tests passed on SocketCAN vcan0 (target ${OMNIDRIVE_LIVE_TARGET:-hil})"
 fi

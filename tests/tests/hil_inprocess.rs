@@ -214,3 +214,26 @@ fn bundled_student_decides_every_step_of_every_episode() {
     assert!(mean("TC") > 0.9 * 1864.0, "TC {}", mean("TC"));
     assert!(mean("TE") > 0.6 * 180.2, "TE {}", mean("TE"));
 }
+
+/// A short real-time soak (the benchmark is `omnidrive soak`, ten minutes): the firmware's
+/// loop on its monotonic clock decides on (almost) every 20 Hz camera frame, stays
+/// Running, and every answer comes back over the bus. Counts only, no timing thresholds.
+#[test]
+fn short_realtime_soak_decides_on_the_camera_frames() {
+    use omnidrive_sim::hil::soak::{SoakOptions, run_soak};
+    let cfg = config();
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../models/student.odm");
+    let blob = std::fs::read(&path).expect("bundled student");
+    let opts = SoakOptions { duration: std::time::Duration::from_secs(3), ..SoakOptions::default() };
+    let r = run_soak(&cfg, &blob, &opts, |_| {}).expect("soak runs");
+    println!(
+        "soak 3 s: {} ticks, {} overruns, {} frames, {} decisions, {} unanswered, e2e p50 {:?} us",
+        r.firmware.ticks, r.firmware.overruns, r.frames_published, r.decisions, r.frames_unanswered, r.e2e_quantile_us(0.5)
+    );
+    assert_eq!(r.final_state, Some(FwState::Running));
+    assert!((58..=62).contains(&r.frames_published), "20 Hz for 3 s: {}", r.frames_published);
+    assert!(r.decisions * 10 >= r.frames_published * 9, "{} decisions for {} frames", r.decisions, r.frames_published);
+    assert_eq!(r.e2e_us.len() as u64 + r.frames_unanswered, r.frames_published);
+    assert_eq!(r.firmware.rx_errors + r.firmware.tx_errors + r.firmware.bus_errors, 0);
+    assert!(!r.rss_kib.is_empty());
+}

@@ -27,6 +27,7 @@ enum ClockArg {
       omnidrive-firmware --config /etc/omnidrive/firmware.toml\n  \
       omnidrive-firmware --config config/firmware.example.toml --can vcan0 --clock lockstep\n  \
       omnidrive-firmware --config config/firmware.example.toml --can fake --can-log run.log\n  \
+      omnidrive-firmware --config config/firmware.example.toml --model models/student.odm --can vcan0 --clock monotonic\n  \
       omnidrive-firmware --config firmware.toml --check      # validate config + model, then exit\n\n\
       Environment: RUST_LOG=debug for more logging.\n\
       SocketCAN needs a kernel with CAN; elsewhere run inside tests/vm/run-in-vm."
@@ -45,6 +46,9 @@ struct Cli {
     /// Write every frame sent and received to this `candump -L` log.
     #[arg(long)]
     can_log: Option<PathBuf>,
+    /// Model blob, overriding `policy.model` (its previous-good slot is `<model>.prev`).
+    #[arg(long)]
+    model: Option<PathBuf>,
     /// Validate the config and the model (both slots), print a summary and exit.
     #[arg(long)]
     check: bool,
@@ -58,13 +62,16 @@ fn main() -> ExitCode {
         .with_writer(std::io::stderr)
         .init();
     let cli = Cli::parse();
-    let cfg = match Config::load(&cli.config) {
+    let mut cfg = match Config::load(&cli.config) {
         Ok(c) => c,
         Err(e) => {
             eprintln!("omnidrive-firmware: {e}");
             return ExitCode::from(2);
         }
     };
+    if let Some(m) = cli.model.clone() {
+        cfg.policy.model = m;
+    }
     if cli.check {
         return match omnidrive_firmware::model::load_with_fallback(
             &cfg.policy.model,

@@ -19,8 +19,10 @@ pub mod link;
 pub mod model;
 pub mod plant;
 pub mod plot;
+pub mod realtime;
 pub mod scenario;
 pub mod session;
+pub mod soak;
 pub mod sim;
 
 pub use error::{HilError, HilResult};

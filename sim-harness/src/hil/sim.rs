@@ -232,6 +232,32 @@ impl<T: Transport> HilSim<T> {
         Ok(seen)
     }
 
+    /// Between ticks (real-time serving): waits up to `wait` for traffic, then takes
+    /// everything queued, applying it to the axes as a tick would; `on_frame` sees every
+    /// data frame as it is taken. Returns the frames taken.
+    pub fn listen(&mut self, wait: Duration, mut on_frame: impl FnMut(&CanFrame)) -> HilResult<u32> {
+        let mut seen = TickSeen {
+            now_us: self.now_us,
+            setpoints: [None; NUM_WHEELS],
+            vel_frames: 0,
+            frames: 0,
+            estop_sent: false,
+            report: None,
+            wall_us: 0,
+        };
+        let mut n = 0;
+        let mut next_wait = wait;
+        while let Some(ev) = self.bus.recv(next_wait)? {
+            if let RxEvent::Frame(f) = &ev {
+                on_frame(f);
+            }
+            self.absorb(ev, &mut seen);
+            n += 1;
+            next_wait = Duration::ZERO;
+        }
+        Ok(n)
+    }
+
     fn absorb(&mut self, ev: RxEvent, seen: &mut TickSeen) {
         let f = match ev {
             RxEvent::Frame(f) => f,

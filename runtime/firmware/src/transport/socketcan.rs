@@ -26,6 +26,7 @@ pub struct SocketCanTransport {
     iface: String,
     sock: CanSocket,
     current_timeout: Option<Duration>,
+    nonblocking: bool,
 }
 
 /// Whether this kernel can create an `AF_CAN` raw socket at all.
@@ -81,6 +82,7 @@ impl SocketCanTransport {
             iface: iface.into(),
             sock,
             current_timeout: None,
+            nonblocking: false,
         })
     }
 
@@ -106,11 +108,25 @@ fn classify_error_bits(bits: u32, data: &[u8]) -> BusError {
 
 impl Transport for SocketCanTransport {
     fn recv(&mut self, timeout: Duration) -> Result<Option<RxEvent>, TransportError> {
-        // SO_RCVTIMEO of 0 means "block forever": poll with the shortest real timeout.
-        let t = timeout.max(Duration::from_micros(1));
-        if self.current_timeout != Some(t) {
-            self.sock.set_read_timeout(t)?;
-            self.current_timeout = Some(t);
+        // A zero timeout is a non-blocking read: SO_RCVTIMEO of 0 would block forever, and
+        // even the shortest timeout sleeps at least one scheduler tick (4 ms at HZ=250, far
+        // more under emulation) when nothing is queued. `current_timeout` None = the
+        // socket is in non-blocking mode.
+        if timeout.is_zero() {
+            if self.current_timeout.is_some() || !self.nonblocking {
+                self.sock.set_nonblocking(true)?;
+                self.nonblocking = true;
+                self.current_timeout = None;
+            }
+        } else {
+            if self.nonblocking {
+                self.sock.set_nonblocking(false)?;
+                self.nonblocking = false;
+            }
+            if self.current_timeout != Some(timeout) {
+                self.sock.set_read_timeout(timeout)?;
+                self.current_timeout = Some(timeout);
+            }
         }
         match self.sock.read_frame() {
             Ok(socketcan::CanFrame::Data(d)) => {
