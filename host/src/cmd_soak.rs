@@ -124,6 +124,7 @@ fn print_report(r: &SoakReport, period_ms: u32) {
         peak.unwrap_or(0),
         r.rss_drift_kib()
     );
+    println!("| RSS drift over the second half | {:+} KiB |", r.rss_drift_second_half_kib());
     println!("| CAN frames rx / tx / errors | {} / {} / {} |", fw.rx_frames, fw.tx_frames, fw.rx_errors + fw.tx_errors + fw.bus_errors);
     println!("| firmware state at the end | {:?} |", r.final_state);
 }
@@ -146,6 +147,7 @@ fn report_json(r: &SoakReport) -> serde_json::Value {
         "e2e_latency_us": {"p50": r.e2e_quantile_us(0.5), "p99": r.e2e_quantile_us(0.99), "max": r.e2e_quantile_us(1.0), "count": r.e2e_us.len()},
         "rss_kib": r.rss_kib,
         "rss_drift_kib": r.rss_drift_kib(),
+        "rss_drift_second_half_kib": r.rss_drift_second_half_kib(),
         "final_state": r.final_state.map(|s| format!("{s:?}")),
     })
 }

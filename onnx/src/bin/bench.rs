@@ -274,24 +274,15 @@ fn plot_rows(path: &Path, rows: &[Row], iters: usize) -> Res<()> {
     for (panel, model) in panels.iter().zip(&models) {
         let rs: Vec<&Row> = rows.iter().filter(|r| r.model == *model).collect();
         let ort = rs.iter().find(|r| r.engine == "onnxruntime").map(|r| r.s.median_s);
-        let xmax = rs.iter().map(|r| r.s.median_s * 1e3).fold(0.0, f64::max) * 1.35;
+        let xmax = rs.iter().map(|r| r.s.median_s * 1e3).fold(0.0, f64::max) * 1.6;
         let n = rs.len();
         let mut chart = ChartBuilder::on(panel)
             .caption(format!("{model}: single-thread latency, {iters} runs (bar = median, tick = min)"), ("sans-serif", 18))
             .margin(10)
             .x_label_area_size(30)
-            .y_label_area_size(110)
+            .y_label_area_size(10)
             .build_cartesian_2d(0.0..xmax.max(1e-3), 0.0..n as f64)?;
-        chart
-            .configure_mesh()
-            .disable_y_mesh()
-            .y_labels(n)
-            .y_label_formatter(&|y| {
-                let i = (*y - 0.5).round() as usize;
-                rs.get(i).map(|r| r.engine.to_string()).unwrap_or_default()
-            })
-            .x_desc("ms")
-            .draw()?;
+        chart.configure_mesh().disable_y_mesh().y_labels(0).x_desc("ms").draw()?;
         for (i, r) in rs.iter().enumerate() {
             let y0 = i as f64 + 0.15;
             let y1 = i as f64 + 0.85;
@@ -301,8 +292,8 @@ fn plot_rows(path: &Path, rows: &[Row], iters: usize) -> Res<()> {
             let min = r.s.min_s * 1e3;
             chart.draw_series([PathElement::new(vec![(min, y0), (min, y1)], BLACK.stroke_width(3))])?;
             let label = match ort {
-                Some(o) => format!("{med:.3} ms  ({:.2}x onnxruntime)", r.s.median_s / o),
-                None => format!("{med:.3} ms"),
+                Some(o) => format!("{}: {med:.3} ms  ({:.2}x onnxruntime)", r.engine, r.s.median_s / o),
+                None => format!("{}: {med:.3} ms", r.engine),
             };
             chart.draw_series([Text::new(label, (med + xmax * 0.01, i as f64 + 0.35), ("sans-serif", 14))])?;
         }

@@ -89,6 +89,15 @@ impl SoakReport {
     pub fn e2e_quantile_us(&self, q: f64) -> Option<u64> {
         quantile(&self.e2e_us, q)
     }
+    /// Last RSS sample minus the one at half time, KiB: growth once the process settled
+    /// (a leak keeps growing; allocator and page-cache settling does not).
+    pub fn rss_drift_second_half_kib(&self) -> i64 {
+        let n = self.rss_kib.len();
+        match (self.rss_kib.get(n / 2), self.rss_kib.last()) {
+            (Some(a), Some(b)) => b.1 as i64 - a.1 as i64,
+            _ => 0,
+        }
+    }
     /// Last RSS sample minus the first, KiB (after warm-up).
     pub fn rss_drift_kib(&self) -> i64 {
         match (self.rss_kib.first(), self.rss_kib.last()) {
