@@ -222,6 +222,16 @@ pub struct PipelineArgs {
     /// teacher records the task's dataset and is the reference row of the forgetting matrix.
     #[arg(long = "teacher", value_name = "TASK=SPEC")]
     pub teachers: Vec<String>,
+    /// Off-policy data on top of the on-policy set: for each task listed (comma-separated),
+    /// also record this many episodes driven by robotics-rl-srl's grid walker and labelled
+    /// by the task's teacher (DisCoRL's off-policy sampling), added to that task's stage.
+    /// On-policy TR data never shows the walls, so a student that meets one keeps bumping;
+    /// the bundled student uses `--walker-tasks TR --walker-episodes 10`.
+    #[arg(long, default_value_t = 0)]
+    pub walker_episodes: u32,
+    /// Tasks that get the extra grid-walker episodes (with --walker-episodes).
+    #[arg(long, value_delimiter = ',', default_value = "TR")]
+    pub walker_tasks: Vec<Task>,
 }
 
 struct Sizes {
@@ -369,10 +379,19 @@ pub fn pipeline(a: &PipelineArgs) -> Result<()> {
         std::env::current_exe().context("locating the omnidrive binary for `omnidrive compile`")?;
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     println!(
-        "pipeline: {} · {} episodes/task ({}) · teachers {} · {} epochs · {}x{} student · {} eval episodes · seed {} · out {}",
+        "pipeline: {} · {} episodes/task ({}{}) · teachers {} · {} epochs · {}x{} student · {} eval episodes · seed {} · out {}",
         if a.quick { "quick" } else { "full" },
         sz.episodes,
         a.sampling,
+        if a.walker_episodes > 0 {
+            format!(
+                " + {} grid-walker episodes for {}",
+                a.walker_episodes,
+                a.walker_tasks.iter().map(|t| t.name()).collect::<Vec<_>>().join(",")
+            )
+        } else {
+            String::new()
+        },
         teachers.describe(&tasks),
         sz.epochs,
         a.size,
@@ -415,11 +434,37 @@ pub fn pipeline(a: &PipelineArgs) -> Result<()> {
                 s.mean_reward
             );
         }
+        datasets.push(ds);
+        if a.walker_episodes > 0 && a.walker_tasks.contains(task) {
+            let wds = a
+                .out
+                .join("datasets")
+                .join(format!("omnirobot_{}_walker", task.name().to_ascii_lowercase()));
+            if a.resume && wds.join("preprocessed_data.npz").exists() {
+                println!("stage {n}/3: reusing dataset {}", wds.display());
+            } else {
+                let seed = 7000 * (i as u64 + 1) * (a.seed + 1);
+                let mut cfg = DatasetConfig::new(&wds, *task, a.walker_episodes, seed);
+                cfg.mode = SamplingMode::GridWalker;
+                cfg.render = RenderConfig::new(a.size, a.size);
+                let total = u64::from(a.walker_episodes) * u64::from(EnvConfig::new(*task).max_steps);
+                let pb = dataset_bar(total, &format!("stage {n}/3 walker {}", task.name()));
+                let mut teacher = teachers.get(*task).build(*task)?;
+                let s = write_dataset_with(&cfg, &look, teacher.as_mut(), &mut |done, _| pb.set_position(done))?;
+                pb.finish_and_clear();
+                println!(
+                    "stage {n}/3: off-policy dataset {} ({} frames, grid walker, labelled by {})",
+                    wds.display(),
+                    s.rows,
+                    teacher.name()
+                );
+            }
+            datasets.push(wds);
+        }
         timings.insert(
             format!("dataset_{}_s", task.name()),
             t0.elapsed().as_secs_f64().into(),
         );
-        datasets.push(ds);
         // 2. distil D_1 ∪ … ∪ D_i
         let stage = a.out.join(format!("stage{n}"));
         if a.resume && stage.join("student.odm").exists() && stage.join("train_log.json").exists() {
@@ -530,6 +575,11 @@ pub fn pipeline(a: &PipelineArgs) -> Result<()> {
     m.meta.insert("seed".into(), a.seed.into());
     m.meta.insert("size".into(), a.size.into());
     m.meta.insert("sampling".into(), a.sampling.clone().into());
+    m.meta.insert("walker_episodes".into(), a.walker_episodes.into());
+    m.meta.insert(
+        "walker_tasks".into(),
+        a.walker_tasks.iter().map(|t| t.name()).collect::<Vec<_>>().join(",").into(),
+    );
     m.meta.insert("loss".into(), a.loss.clone().into());
     m.meta.insert(
         "teachers".into(),

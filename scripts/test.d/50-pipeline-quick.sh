@@ -13,7 +13,7 @@ bin="${CARGO_TARGET_DIR:-$root/target}/release/omnidrive"
 out=$(mktemp -d "${TMPDIR:-/tmp}/omnidrive-pipeline.XXXXXX")
 trap 'rm -rf "$out"' EXIT
 start=$(date +%s)
-"$bin" pipeline --quick --out "$out/pipeline"
+"$bin" pipeline --quick --out "$out/pipeline" --walker-tasks TR --walker-episodes 1
 "$bin" eval --model "$out/pipeline/stage3/student.odm" --task TE --episodes 2 --seed 1 --json "$out/te.json"
 "$OMNIDRIVE_PYTHON" - "$out" <<'PY'
 import json, math, sys
@@ -21,6 +21,12 @@ from pathlib import Path
 out = Path(sys.argv[1])
 m = json.loads((out / "pipeline/forgetting.json").read_text())
 assert m["tasks"] == ["TR", "TC", "TE"], m["tasks"]
+# the off-policy TR grid-walker set (one episode, 251 frames) went into every stage
+w = out / "pipeline/datasets/omnirobot_tr_walker"
+import numpy as np
+n = len(np.load(w / "preprocessed_data.npz")["actions"])
+assert n == 251, n
+assert m["meta"]["walker_episodes"] == 1 and m["meta"]["walker_tasks"] == "TR", m["meta"]
 assert len(m["rows"]) == 4 and m["rows"][-1]["is_teacher"], [r["name"] for r in m["rows"]]
 for r in m["rows"]:
     for t in m["tasks"]:

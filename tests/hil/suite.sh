@@ -26,17 +26,45 @@ echo "hil-suite: omnidrive hil exit $rc after $(( (t1 - t0) / 1000 )) ms"
 # The README's main job on SocketCAN: the bundled student in the firmware binary, frames
 # over the firmware's socket, two episodes (the second one catches a frame link that
 # restarts its sequence numbers: the firmware would drop every frame and never decide).
+# Meanwhile the operator tools on the live bus: `omnidrive record` (candump -L) and
+# `omnidrive monitor` (DBC-decoded lines).
+"$omni" record --can vcan0 -o "$out/record.log" --duration-s 600 > "$out/record.out" 2>&1 &
+rec=$!
+"$omni" monitor --can vcan0 --count 300 --duration-s 600 > "$out/monitor.txt" 2>&1 &
+mon=$!
+sleep 1
 "$omni" demo --can vcan0 --firmware "$fw" --out "$out/demo" --tasks TR,TC --episodes 1 \
   --steps "${HIL_DEMO_STEPS:-8}" || { echo "hil-suite: demo --can vcan0 failed"; rc=1; }
 t2=${EPOCHREALTIME/./}
 echo "hil-suite: demo --can vcan0 done after $(( (t2 - t1) / 1000 )) ms"
+kill -INT "$rec" 2>/dev/null || true
+wait "$rec" || { echo "hil-suite: omnidrive record failed: $(tail -3 "$out/record.out")"; rc=1; }
+wait "$mon" || { echo "hil-suite: omnidrive monitor failed: $(tail -3 "$out/monitor.txt")"; rc=1; }
 kill "$dump" 2>/dev/null || true
 wait "$dump" 2>/dev/null || true
 logs=("$out/bus.log")
 for l in "$out"/*/can.log "$out"/demo/firmware/can.log; do [ -f "$l" ] && logs+=("$l"); done
+[ -f "$out/record.log" ] && logs+=("$out/record.log")
 drc=0
 "$py" tests/hil/decode_logs.py wheel-control/omnidrive.dbc "${logs[@]}" || drc=$?
 echo "hil-suite: decode_logs exit $drc"
+# record captured the same frames as candump (a contiguous run of them, in order);
+# monitor printed 300 decoded frames with DBC names.
+"$py" - "$out/bus.log" "$out/record.log" "$out/monitor.txt" <<'PY' || drc=1
+import sys
+def frames(p):
+    return [l.split()[2] for l in open(p) if l.startswith("(")]
+bus, rec = frames(sys.argv[1]), frames(sys.argv[2])
+assert len(rec) > 1000, f"record.log has only {len(rec)} frames"
+start = bus.index(rec[0])
+while bus[start:start + len(rec)] != rec:
+    start = bus.index(rec[0], start + 1)
+mon = [l for l in open(sys.argv[3]) if l.startswith("(")]
+named = [l for l in mon if "Axis" in l or "Fw_" in l]
+assert len(mon) == 300 and len(named) >= 290, (len(mon), len(named))
+print(f"hil-suite: record.log = candump frames {start}..{start + len(rec)} of {len(bus)} in order; "
+      f"monitor decoded {len(named)}/{len(mon)} frames by DBC name")
+PY
 [ "$rc" -eq 0 ] && [ "$drc" -eq 0 ] && echo "hil-suite: PASS" && exit 0
 echo "hil-suite: FAIL"
 exit 1
