@@ -101,7 +101,62 @@ pub fn open_frames(cfg: &Config) -> Result<Box<dyn FrameSource>, FrameSourceErro
             )?)
         }
         FrameSourceKind::None | FrameSourceKind::InProcess => Box::new(NoFrames),
-        FrameSourceKind::V4l2 => return Err(missing("v4l2 is not built into this firmware")),
+        #[cfg(feature = "v4l2")]
+        FrameSourceKind::V4l2 => {
+            let cam = open_camera(cfg)?;
+            let (driver, card) = cam.driver_card();
+            tracing::info!(
+                device = %f.v4l2_device().display(), driver, card,
+                format = %cam.negotiated(), "camera streaming"
+            );
+            Box::new(cam)
+        }
+        #[cfg(not(feature = "v4l2"))]
+        FrameSourceKind::V4l2 => {
+            return Err(missing(
+                "frames.source = \"v4l2\" needs a firmware built with --features v4l2",
+            ));
+        }
+    })
+}
+
+/// Opens the V4L2 camera of `cfg.frames` (negotiates, maps buffers, waits for the first
+/// frame).
+#[cfg(feature = "v4l2")]
+pub fn open_camera(
+    cfg: &Config,
+) -> Result<crate::frame_source::v4l2::V4l2FrameSource, FrameSourceError> {
+    use crate::frame_source::v4l2::{V4l2FrameSource, V4l2Options};
+    let f = &cfg.frames;
+    let opts = V4l2Options {
+        device: f.v4l2_device(),
+        pixel_format: f.pixel_format,
+        ..V4l2Options::new(f.width, f.height)
+    };
+    Ok(V4l2FrameSource::open(&opts)?)
+}
+
+/// For `--check`: with `frames.source = "v4l2"`, opens the camera once and describes
+/// what was negotiated (`"/dev/video0 (vivid, ...): YUYV 640x480 ..."`); `None` for
+/// the other sources, which have nothing to probe before the simulator connects.
+pub fn check_camera(cfg: &Config) -> Result<Option<String>, FrameSourceError> {
+    if cfg.frames.source != FrameSourceKind::V4l2 {
+        return Ok(None);
+    }
+    #[cfg(feature = "v4l2")]
+    {
+        let cam = open_camera(cfg)?;
+        let (driver, card) = cam.driver_card();
+        Ok(Some(format!(
+            "{} ({driver}, {card}): {}",
+            cfg.frames.v4l2_device().display(),
+            cam.negotiated()
+        )))
+    }
+    #[cfg(not(feature = "v4l2"))]
+    Err(FrameSourceError::Recording {
+        path: "<config>".into(),
+        what: "frames.source = \"v4l2\" needs a firmware built with --features v4l2".into(),
     })
 }
 

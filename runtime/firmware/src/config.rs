@@ -19,6 +19,7 @@ use thiserror::Error;
 
 use crate::frame_header::MAX_SIDE;
 use crate::frame_source::replay::ReplayTiming;
+use crate::frame_source::v4l2::{self, PixelFormatChoice};
 
 /// `[can]`: the bus.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -115,7 +116,8 @@ pub enum FrameSourceKind {
     Socket,
     /// Recorded directory (`replay_dir`).
     Replay,
-    /// V4L2 camera: not built into this firmware (see [`crate::frame_source`]).
+    /// V4L2 camera (`device`, `pixel_format`); needs a firmware built with the crate
+    /// feature `v4l2`.
     V4l2,
     /// In-process slot (the demo / tests construct the firmware with it).
     InProcess,
@@ -142,9 +144,22 @@ pub struct FramesConfig {
     /// Release recorded frames at their absolute time or relative to the first poll.
     #[serde(default = "default_replay_timing")]
     pub replay_timing: ReplayTiming,
-    /// V4L2 device for `source = "v4l2"`.
+    /// V4L2 device for `source = "v4l2"` (default `/dev/video0`).
     #[serde(default)]
     pub device: Option<PathBuf>,
+    /// Camera pixel format for `source = "v4l2"`: `auto` (YUYV, else MJPEG, else RGB24),
+    /// or force `yuyv`, `mjpeg`, `rgb24`.
+    #[serde(default)]
+    pub pixel_format: PixelFormatChoice,
+}
+
+impl FramesConfig {
+    /// The V4L2 device node (`frames.device`, default `/dev/video0`).
+    pub fn v4l2_device(&self) -> PathBuf {
+        self.device
+            .clone()
+            .unwrap_or_else(|| PathBuf::from(v4l2::DEFAULT_DEVICE))
+    }
 }
 
 fn default_replay_timing() -> ReplayTiming {
@@ -389,10 +404,21 @@ impl Config {
                     "required when frames.source = \"replay\"".into(),
                 ));
             }
-            FrameSourceKind::V4l2 => {
+            FrameSourceKind::V4l2 if !v4l2::BUILT => {
                 return Err(bad(
                     "frames.source",
-                    "\"v4l2\" is not built into this firmware (the v4l crate needs libclang at build time); use \"socket\", \"replay\" or \"none\"".into(),
+                    "\"v4l2\" is not built into this firmware: rebuild it with `cargo build -p omnidrive-firmware --features v4l2` (needs libclang-dev, see docs/camera.md), or use \"socket\", \"replay\" or \"none\"".into(),
+                ));
+            }
+            FrameSourceKind::V4l2
+                if f.pixel_format == PixelFormatChoice::Yuyv && !f.width.is_multiple_of(2) =>
+            {
+                return Err(bad(
+                    "frames.width",
+                    format!(
+                        "{} is odd, but YUYV packs pixels in pairs: use an even width",
+                        f.width
+                    ),
                 ));
             }
             _ => {}
@@ -537,9 +563,30 @@ mod tests {
             invalid_field(&with("width = 224", "width = 0")),
             "frames.width"
         );
-        assert_eq!(
-            invalid_field(&with("source = \"socket\"", "source = \"v4l2\"")),
-            "frames.source"
+        let v4l2 = with("source = \"socket\"", "source = \"v4l2\"");
+        if v4l2::BUILT {
+            let c = parse(&v4l2).unwrap();
+            assert_eq!(c.frames.v4l2_device(), PathBuf::from("/dev/video0"));
+            assert_eq!(c.frames.pixel_format, PixelFormatChoice::Auto);
+            let odd = v4l2.replacen("width = 224", "width = 225", 1).replacen(
+                "[frames]",
+                "[frames]\npixel_format = \"yuyv\"",
+                1,
+            );
+            assert_eq!(invalid_field(&odd), "frames.width");
+        } else {
+            assert_eq!(invalid_field(&v4l2), "frames.source");
+            assert!(
+                parse(&v4l2)
+                    .unwrap_err()
+                    .to_string()
+                    .contains("--features v4l2")
+            );
+        }
+        let err = parse(&with("[frames]", "[frames]\npixel_format = \"nv12\"")).unwrap_err();
+        assert!(
+            matches!(err, ConfigError::Parse { .. }) && err.to_string().contains("nv12"),
+            "{err}"
         );
         let no_dir = with("source = \"socket\"", "source = \"replay\"").replacen(
             "replay_dir = \"recording\"\n",

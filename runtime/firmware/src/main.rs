@@ -89,6 +89,14 @@ fn main() -> ExitCode {
                     b.info.input_height,
                     b.arena_len * 4
                 );
+                match app::check_camera(&cfg) {
+                    Ok(Some(cam)) => println!("camera ok; {cam}"),
+                    Ok(None) => {}
+                    Err(e) => {
+                        eprintln!("omnidrive-firmware: {e}");
+                        return ExitCode::from(2);
+                    }
+                }
                 ExitCode::SUCCESS
             }
             Err(e) => {

@@ -5,14 +5,15 @@
 //! * [`socket::SocketFrameSource`] — a local Unix socket fed by the simulator (HIL);
 //! * [`replay::ReplayFrameSource`] — a recorded directory (frames as files + an index);
 //! * [`shared::SharedFrameSource`] — an in-process slot written by a simulator running in
-//!   the same process (the demo and the tests).
-//!
-//! A V4L2 camera source is not built: the `v4l` crate's `v4l2-sys-mit` dependency runs
-//! bindgen at build time and needs `libclang`, which this build machine does not have.
+//!   the same process (the demo and the tests);
+//! * `v4l2::V4l2FrameSource` — a V4L2 camera (`/dev/videoN`, YUYV/MJPEG/RGB24 → RGB8),
+//!   built with the crate feature `v4l2` (the `v4l` crate's bindings need libclang at
+//!   build time); its conversions ([`v4l2::convert`]) are always built.
 
 pub mod replay;
 pub mod shared;
 pub mod socket;
+pub mod v4l2;
 
 use thiserror::Error;
 
@@ -75,6 +76,9 @@ pub enum FrameSourceError {
     /// An I/O error (socket, file).
     #[error("frame source I/O error: {0}")]
     Io(#[from] std::io::Error),
+    /// The V4L2 camera failed (at start-up: cannot arm; at run time: counted per poll).
+    #[error(transparent)]
+    Camera(#[from] v4l2::V4l2Error),
     /// A replay recording is malformed.
     #[error("replay recording {path}: {what}")]
     Recording {
