@@ -19,6 +19,8 @@ use thiserror::Error;
 
 use crate::bus;
 
+mod keys;
+
 /// Arguments of `omnidrive teleop`.
 #[derive(Args, Debug)]
 #[command(
@@ -34,6 +36,7 @@ use crate::bus;
 Examples:
   omnidrive teleop --can vcan0 --script \"arm,mode teleop,0,0,2,stop\"
   omnidrive drive --can vcan0                      # type commands, Enter to send
+  omnidrive drive --can vcan0 --keys               # single keys: w a s d, space stop, e E-STOP, q quit
   omnidrive teleop --can fake --script \"arm,estop\" --log-out sent.log"
 )]
 pub struct TeleopArgs {
@@ -49,6 +52,10 @@ pub struct TeleopArgs {
     /// Delay between scripted commands, ms (the firmware's control period is 10 ms).
     #[arg(long, default_value_t = 10)]
     pub period_ms: u64,
+    /// Single-key driving in a raw terminal: w a s d / arrows step, space stop, r arm,
+    /// t teleop mode, c clear fault, e or Esc E-STOP, q quit.
+    #[arg(long, conflicts_with = "script")]
+    pub keys: bool,
 }
 
 /// One operator command.
@@ -181,6 +188,8 @@ struct Sender {
     log: Option<bus::LogWriter>,
     iface: String,
     sent: u64,
+    /// Raw terminal (`--keys`): lines end in `\r\n`.
+    raw: bool,
 }
 
 impl Sender {
@@ -195,7 +204,12 @@ impl Sender {
             l.write(now, &f)?;
         }
         self.sent += 1;
-        println!("{}", crate::cmd_monitor::describe(now, &self.iface, &f).0);
+        let line = crate::cmd_monitor::describe(now, &self.iface, &f).0;
+        if self.raw {
+            print!("{line}\r\n");
+        } else {
+            println!("{line}");
+        }
         Ok(())
     }
 
@@ -232,6 +246,7 @@ pub fn teleop(a: &TeleopArgs) -> anyhow::Result<()> {
         log,
         iface: a.can.clone(),
         sent: 0,
+        raw: a.keys,
     };
     let period = Duration::from_millis(a.period_ms);
     match script {
@@ -240,6 +255,12 @@ pub fn teleop(a: &TeleopArgs) -> anyhow::Result<()> {
                 s.run(c, period)?;
                 std::thread::sleep(period);
             }
+        }
+        None if a.keys => {
+            let r = keys::run(|m| s.send(m));
+            // Leaving the operator seat (also after an error): stop the robot.
+            s.send(&FwMessage::TeleopAction(firmware::MAX_ACTION))?;
+            r?;
         }
         None => {
             eprintln!(

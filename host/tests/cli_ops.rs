@@ -377,3 +377,49 @@ fn flash_over_ssh_dry_run_prints_the_commands_and_changes_nothing() {
     assert!(cmds[2].contains("sha256sum -c") && cmds[2].contains("mv current current.prev"));
     assert!(cmds[2].contains("mv .incoming current"));
 }
+
+/// `teleop --keys` in a real pseudo-terminal (util-linux `script` provides it): single
+/// keys, no Enter, become frames; quitting sends STOP; without a terminal it refuses.
+#[test]
+fn teleop_keys_drive_from_single_keys_in_a_terminal() {
+    use std::io::Write;
+    use std::process::Stdio;
+    if Command::new("script").arg("--version").output().is_err() {
+        println!("SKIP: util-linux `script` not installed (no pseudo-terminal helper)");
+        return;
+    }
+    let dir = common::tmpdir("cli-keys");
+    let log = dir.join("keys.log");
+    let cmd = format!("{} teleop --can fake --keys --log-out {}", env!("CARGO_BIN_EXE_omnidrive"), log.display());
+    let mut child = Command::new("script")
+        .args(["-qfc", &cmd, "/dev/null"])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("script");
+    let mut stdin = child.stdin.take().unwrap();
+    // Give the program time to enter raw mode, then type one key at a time.
+    for k in ["", "d", "w", "\x1b[A", " ", "e", "q"] {
+        std::thread::sleep(std::time::Duration::from_millis(if k.is_empty() { 1500 } else { 250 }));
+        stdin.write_all(k.as_bytes()).unwrap();
+        stdin.flush().unwrap();
+    }
+    let out = child.wait_with_output().expect("wait");
+    assert!(out.status.success(), "{}{}", text(&out.stdout), text(&out.stderr));
+    let got: Vec<String> = std::fs::read_to_string(&log)
+        .unwrap()
+        .lines()
+        .map(|l| parse_candump_log_line(l).unwrap().2.to_string())
+        .collect();
+    // d = +x, w = +y, arrow up = +y, space = stop, e = E-STOP, q = quit (stop).
+    assert_eq!(got, ["106#00", "106#02", "106#02", "106#04", "100#", "106#04"]);
+
+    let out = Command::new(env!("CARGO_BIN_EXE_omnidrive"))
+        .args(["teleop", "--can", "fake", "--keys"])
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(text(&out.stderr).contains("--keys needs an interactive terminal"), "{}", text(&out.stderr));
+}
