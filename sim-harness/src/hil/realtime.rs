@@ -110,7 +110,7 @@ pub struct ServeStats {
     pub late_ticks: u64,
     /// Largest start delay of a tick, µs.
     pub max_late_us: u64,
-    /// Frames taken from the bus.
+    /// Frames taken from the bus (all of them, also beyond what `on_frame` saw).
     pub rx_frames: u64,
     /// Camera frames sent.
     pub camera_frames: u64,
@@ -133,6 +133,7 @@ pub fn serve<T: Transport>(
     let mut st = ServeStats::default();
     let mut fw = FreeRunning;
     let mut due = pacer.now_us();
+    let rx0 = sim.stats().rx_frames;
     while !stop.load(Ordering::Relaxed) && opts.max_ticks.is_none_or(|m| st.ticks < m) {
         let started = pacer.now_us();
         let late = started.saturating_sub(due);
@@ -147,7 +148,6 @@ pub fn serve<T: Transport>(
         for f in &sim.tick_frames {
             on_frame(now, f);
         }
-        st.rx_frames += sim.tick_frames.len() as u64;
         if let Some(cam) = camera.as_deref_mut()
             && cam.every_ticks > 0
             && st.ticks % u64::from(cam.every_ticks) == 1 % u64::from(cam.every_ticks)
@@ -160,13 +160,13 @@ pub fn serve<T: Transport>(
         loop {
             let left = pacer.remaining(due);
             let wait = left.min(LISTEN_SLICE);
-            let n = sim.listen(wait, |f| on_frame(pacer.now_us(), f))?;
-            st.rx_frames += u64::from(n);
+            sim.listen(wait, |f| on_frame(pacer.now_us(), f))?;
             if left.is_zero() || stop.load(Ordering::Relaxed) {
                 break;
             }
         }
     }
+    st.rx_frames = sim.stats().rx_frames - rx0;
     Ok(st)
 }
 
