@@ -139,8 +139,11 @@ pub enum V4l2Error {
         /// How long start-up waited.
         timeout_ms: u64,
     },
-    /// The device went away at run time (`ENODEV`: USB unplugged).
-    #[error("camera unplugged (ENODEV): no more frames until the firmware is restarted")]
+    /// The device went away at run time (`ENODEV`: USB unplugged), or the driver marked
+    /// the stream failed (`POLLERR`/`POLLHUP` without a frame).
+    #[error(
+        "camera unplugged or its stream failed (ENODEV / POLLHUP): no more frames until the firmware is restarted"
+    )]
     Unplugged,
     /// A dequeue/queue failed at run time.
     #[error("camera stream: {0}")]
