@@ -111,7 +111,9 @@ impl Transport for SocketCanTransport {
         // A zero timeout is a non-blocking read: SO_RCVTIMEO of 0 would block forever, and
         // even the shortest timeout sleeps at least one scheduler tick (4 ms at HZ=250, far
         // more under emulation) when nothing is queued. `current_timeout` None = the
-        // socket is in non-blocking mode.
+        // socket is in non-blocking mode. A `send` while in that mode fails at once on a
+        // full queue instead of waiting up to WRITE_TIMEOUT; SocketCAN reports a full
+        // qdisc queue as ENOBUFS without blocking anyway, so both end as TxQueueFull.
         if timeout.is_zero() {
             if self.current_timeout.is_some() || !self.nonblocking {
                 self.sock.set_nonblocking(true)?;
