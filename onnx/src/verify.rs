@@ -73,7 +73,26 @@ impl fmt::Display for VerifyReport {
     }
 }
 
-/// tract on the ONNX file.
+/// `logits` (runtime, f64 interpreter, stored references) in the ONNX file's own output
+/// space: the compiler drops a trailing Softmax (the runtime returns logits and
+/// probabilities), so when the file ends in one, tract and onnxruntime return
+/// probabilities and the logits are turned into probabilities before comparing.
+pub fn in_onnx_output_space(c: &Compiled, logits: Vec<Vec<f64>>) -> Vec<Vec<f64>> {
+    if !c.optimised.dropped_softmax {
+        return logits;
+    }
+    logits
+        .into_iter()
+        .map(|row| {
+            let m = row.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            let e: Vec<f64> = row.iter().map(|v| (v - m).exp()).collect();
+            let s: f64 = e.iter().sum();
+            e.into_iter().map(|v| v / s).collect()
+        })
+        .collect()
+}
+
+/// tract on the ONNX file (its first output, as the file defines it).
 pub fn run_tract(onnx: &Path, c: &Compiled, frames: &[Frame]) -> Result<Vec<Vec<f64>>, VerifyError> {
     let m = TractModel::load(onnx)?;
     let (dims, data) = onnx_inputs(c, frames)?;
@@ -105,15 +124,16 @@ pub fn verify_file(
         None => noise_frames(l.image_height as usize, l.image_width as usize, 8, 1),
     };
     let mut logits = vec![
-        ("runtime".to_string(), run_runtime(&c.blob, &frames)?),
+        ("runtime".to_string(), in_onnx_output_space(&c, run_runtime(&c.blob, &frames)?)),
         ("tract".to_string(), run_tract(onnx, &c, &frames)?),
         ("onnxruntime".to_string(), run_onnxruntime(python, onnx, &c, &frames)?),
-        ("f64-interp".to_string(), run_reference(&c, &frames)?),
+        ("f64-interp".to_string(), in_onnx_output_space(&c, run_reference(&c, &frames)?)),
     ];
     let mut rows = Vec::new();
     let baseline = match (frames_npz, reference_key) {
         (Some(p), Some(k)) => {
-            logits.push(("reference".to_string(), widen(&frames::read_npz_logits(p, k)?)));
+            let r = widen(&frames::read_npz_logits(p, k)?);
+            logits.push(("reference".to_string(), in_onnx_output_space(&c, r)));
             "reference"
         }
         _ => "f64-interp",

@@ -82,6 +82,19 @@ fn tiny_student_runtime_matches_f64_reference() {
     assert!(a.within_tolerance && a.argmax_agreement == 1.0, "{a}");
     // The logits are not trivially equal across frames (the test would be blind otherwise).
     assert!(rt.windows(2).any(|w| (w[0][0] - w[1][0]).abs() > 1e-3), "{rt:?}");
+    // tract on the same ONNX: runs without ../shared/discorl too.
+    #[cfg(feature = "tract")]
+    {
+        let p = std::env::temp_dir().join(format!("omnidrive-parity-tiny-{}.onnx", std::process::id()));
+        std::fs::write(&p, common::tiny_model_bytes()).expect("write tiny.onnx");
+        let t = omnidrive_onnx::verify::run_tract(&p, &c, &frames);
+        let _ = std::fs::remove_file(&p);
+        // The file ends in Softmax (the compiler drops it): tract returns probabilities.
+        let want = omnidrive_onnx::verify::in_onnx_output_space(&c, reference.clone());
+        let a = compare(&t.expect("tract runs"), &want, REL, 1e-5);
+        println!("tiny: tract vs f64 reference (softmax, the file's output): {a}");
+        assert!(a.within_tolerance && a.argmax_agreement == 1.0, "{a}");
+    }
 }
 
 fn discorl_case(norm: &str, key: &str) {
@@ -121,4 +134,28 @@ fn discorl_student_raw255() {
 #[test]
 fn discorl_student_imagenet() {
     discorl_case("imagenet", "logits_imagenet_transposed");
+}
+
+/// `omnidrive verify`'s engine: runtime, tract, onnxruntime and the f64 interpreter agree
+/// on the generated student, whose file ends in Softmax (compared in probability space).
+#[cfg(feature = "tract")]
+#[test]
+fn verify_file_agrees_on_every_engine_pair() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let python = root.join(".venv/bin/python");
+    if !python.exists() {
+        println!("SKIP: {} missing (scripts/setup-python installs onnxruntime)", python.display());
+        return;
+    }
+    let p = std::env::temp_dir().join(format!("omnidrive-verify-tiny-{}.onnx", std::process::id()));
+    std::fs::write(&p, common::tiny_model_bytes()).expect("write tiny.onnx");
+    let r = omnidrive_onnx::verify::verify_file(&p, None, None, &python, &CompileOptions::default());
+    let _ = std::fs::remove_file(&p);
+    let r = r.expect("verify runs");
+    println!("{r}");
+    assert_eq!(r.frames, 8);
+    assert!(r.rows.len() >= 5, "{r}");
+    for (e, b, a) in &r.rows {
+        assert!(a.within_tolerance && a.argmax_agreement == 1.0, "{e} vs {b}: {a}");
+    }
 }
