@@ -4,36 +4,8 @@
 
 mod common;
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-use std::sync::atomic::{AtomicU64, Ordering};
-
+use common::counting::{Counting, counted};
 use common::{CAM, Rig, colour_model, solid};
-
-struct Counting;
-
-static ALLOCS: AtomicU64 = AtomicU64::new(0);
-thread_local! {
-    static COUNTING: Cell<bool> = const { Cell::new(false) };
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if COUNTING.with(|c| c.get()) {
-            ALLOCS.fetch_add(1, Ordering::Relaxed);
-        }
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if COUNTING.with(|c| c.get()) {
-            ALLOCS.fetch_add(1, Ordering::Relaxed);
-        }
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
 
 #[global_allocator]
 static GLOBAL: Counting = Counting;
@@ -53,19 +25,17 @@ fn zero_allocations_per_control_tick() {
         const N: u32 = 1000;
         let mut decisions = 0;
         let mut setpoint_ticks = 0;
-        ALLOCS.store(0, Ordering::Relaxed);
-        COUNTING.with(|c| c.set(true));
-        for i in 0..N {
-            let frame = match (i / 100) % 2 {
-                0 => &red[..],
-                _ => &blue[..],
-            };
-            let r = rig.step((i % 5 == 0).then_some(frame));
-            decisions += r.decision.is_some() as u32;
-            setpoint_ticks += (r.setpoints.iter().any(|v| *v != 0.0)) as u32;
-        }
-        COUNTING.with(|c| c.set(false));
-        let allocs = ALLOCS.load(Ordering::Relaxed);
+        let (allocs, _, ()) = counted(|| {
+            for i in 0..N {
+                let frame = match (i / 100) % 2 {
+                    0 => &red[..],
+                    _ => &blue[..],
+                };
+                let r = rig.step((i % 5 == 0).then_some(frame));
+                decisions += r.decision.is_some() as u32;
+                setpoint_ticks += (r.setpoints.iter().any(|v| *v != 0.0)) as u32;
+            }
+        });
         println!(
             "{motion}: {N} ticks, {decisions} decisions, {setpoint_ticks} driving ticks, {allocs} allocations"
         );

@@ -3,55 +3,13 @@
 //! buffers), measured here with a counting global allocator on a 640×480 frame and
 //! documented on `MjpegDecoder`.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-use std::sync::atomic::{AtomicU64, Ordering};
+mod common;
 
+use common::counting::{Counting, counted};
 use omnidrive_firmware::frame_source::v4l2::convert::{MjpegDecoder, rgb24_to_rgb, yuyv_to_rgb};
-
-struct Counting;
-
-static ALLOCS: AtomicU64 = AtomicU64::new(0);
-static BYTES: AtomicU64 = AtomicU64::new(0);
-thread_local! {
-    static COUNTING: Cell<bool> = const { Cell::new(false) };
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if COUNTING.with(|c| c.get()) {
-            ALLOCS.fetch_add(1, Ordering::Relaxed);
-            BYTES.fetch_add(layout.size() as u64, Ordering::Relaxed);
-        }
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if COUNTING.with(|c| c.get()) {
-            ALLOCS.fetch_add(1, Ordering::Relaxed);
-            BYTES.fetch_add(new_size as u64, Ordering::Relaxed);
-        }
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
 
 #[global_allocator]
 static GLOBAL: Counting = Counting;
-
-/// (allocations, bytes) made by `f`.
-fn counted(f: impl FnOnce()) -> (u64, u64) {
-    ALLOCS.store(0, Ordering::Relaxed);
-    BYTES.store(0, Ordering::Relaxed);
-    COUNTING.with(|c| c.set(true));
-    f();
-    COUNTING.with(|c| c.set(false));
-    (
-        ALLOCS.load(Ordering::Relaxed),
-        BYTES.load(Ordering::Relaxed),
-    )
-}
 
 #[test]
 fn per_frame_heap_cost_of_each_format() {
@@ -69,14 +27,15 @@ fn per_frame_heap_cost_of_each_format() {
         .unwrap();
     let dec = MjpegDecoder::new();
 
-    let (a, _) = counted(|| yuyv_to_rgb(&yuyv, w, h, w * 2, &mut dst).unwrap());
+    let (a, _, _) = counted(|| yuyv_to_rgb(&yuyv, w, h, w * 2, &mut dst).unwrap());
     assert_eq!(a, 0, "YUYV conversion allocated");
-    let (a, _) = counted(|| rgb24_to_rgb(&rgb, w, h, w * 3, &mut dst).unwrap());
+    let (a, _, _) = counted(|| rgb24_to_rgb(&rgb, w, h, w * 3, &mut dst).unwrap());
     assert_eq!(a, 0, "RGB24 copy allocated");
 
     let mut per_frame = vec![];
     for _ in 0..3 {
-        per_frame.push(counted(|| dec.decode_into(&jpeg, w, h, &mut dst).unwrap()));
+        let (allocs, bytes, _) = counted(|| dec.decode_into(&jpeg, w, h, &mut dst).unwrap());
+        per_frame.push((allocs, bytes));
     }
     let (allocs, bytes) = per_frame[2];
     println!(

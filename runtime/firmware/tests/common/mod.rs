@@ -2,6 +2,8 @@
 //! a config text for them.
 #![allow(dead_code)]
 
+pub mod counting;
+
 use std::path::{Path, PathBuf};
 
 use omnidrive_runtime::format::write::encode_blob;
