@@ -351,19 +351,38 @@ def test_live_sigstopped_bridge_stops_within_the_deadman_and_does_not_resume(liv
     deadman_ms, period_ms = 150, 10  # config/firmware.hil.toml [supervisor] deadman_ms, [clock]
     log = _Candump(tmp_path / "candump.log")
     driver = subprocess.Popen([sys.executable, str(Path(__file__).with_name("bridge_driver.py")), CHANNEL, "0.1"],
-                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
+                              stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                              start_new_session=True)
+    said: list[str] = []
+
+    def driver_output() -> str:
+        if driver.poll() is None:
+            os.killpg(driver.pid, signal.SIGKILL)
+        rest, _ = driver.communicate(timeout=60)
+        return "".join(said) + (rest or "")
+
     try:
-        line = driver.stdout.readline()
-        if line.strip() != "DRIVING":
-            try:
-                rest, _ = driver.communicate(timeout=60)
-            except subprocess.TimeoutExpired:
-                rest = "(still running)"
-            pytest.fail(f"the driving script did not start driving: {line}{rest}")
+        said.append(driver.stdout.readline())
+        if said[-1].strip() != "DRIVING":
+            pytest.fail(f"the driving script did not start driving: {driver_output()}")
+
         def driving(fr):
             return any(fid < 0x100 and fid & 0x1F == 0x0D and len(b) == 8 and abs(struct.unpack("<f", b[:4])[0]) > 0.05
                        for _, _, fid, b in fr[-200:])
-        log.wait(driving, 5, "non-zero setpoints from the driving script")
+        try:
+            log.wait(driving, 5, "non-zero setpoints from the driving script")
+        except AssertionError as e:
+            pytest.fail(f"{e}; the driving script said: {driver_output()}")
+        # From here on the script never commands again (a starved keep-alive it would have
+        # re-commanded until now stays ended): what follows is the bridge's own behaviour.
+        driver.stdin.write("hold\n")
+        driver.stdin.flush()
+        while said[-1].strip() != "HOLDING":
+            said.append(driver.stdout.readline())
+            if said[-1] == "":
+                pytest.fail(f"the driving script ended before it held: {driver_output()}")
+        recommands = sum(s.startswith("RECOMMAND") for s in said)
+        print(f"driving script: keep-alive re-commanded {recommands} times after starvation before the hold")
         os.kill(driver.pid, signal.SIGSTOP)
         t0 = time.time()
         while not _process_stopped(driver.pid):
