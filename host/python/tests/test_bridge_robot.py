@@ -742,6 +742,57 @@ def test_missed_syncs_are_counted_and_named_in_a_timeout():
             feeder.bus.shutdown()
 
 
+def test_bus_clock_timeouts_do_not_count_ticks_whose_syncs_were_lost():
+    """A reader that lost frames (a gap in the sync ticks) could not have seen an answer in
+    that time: a 50 ms timeout survives a 180 ms gap of lost syncs, and the status that
+    follows the gap ends the wait; the same time seen frame by frame times out. A sleep
+    counts the robot's time, seen or not."""
+    teleop = can.Message(arbitration_id=0x110, data=bytes([2, 0x01, 0xFF, 0, 0, 0, 0, 0]), is_extended_id=False)
+
+    def wait_with(frames):
+        with bare(clock="bus") as (robot, listener):
+            feeder = SyncFeeder(robot.bus.channel_id, 10_000, 0.0)
+            try:
+                feeder.send(1_000_000, 1)
+                robot.wait_for(lambda s: s.time_sync is not None, 1.0, "a sync")
+
+                def later():
+                    time.sleep(0.1)  # the wait has begun
+                    for t, tick in frames:
+                        feeder.send(t, tick)
+                        time.sleep(0.002)
+                    listener.send(teleop)
+                sender = threading.Thread(target=later, daemon=True)
+                sender.start()
+                try:
+                    return robot.wait_for(lambda s: s.status is not None and s.status.mode == Mode.TELEOP, 0.05,
+                                          "mode TELEOP")
+                finally:
+                    sender.join(2.0)
+            finally:
+                feeder.bus.shutdown()
+
+    # ticks 2, 3, then 4..21 lost (18 ticks, 180 ms) and 22: 30 ms seen
+    s = wait_with([(1_010_000, 2), (1_020_000, 3), (1_210_000, 22)])
+    assert s.status.mode == Mode.TELEOP and s.syncs_missed == 18
+    with pytest.raises(RobotTimeout, match="waiting for mode TELEOP"):
+        wait_with([(1_000_000 + 10_000 * k, 1 + k) for k in range(1, 22)])  # 210 ms, all seen
+    with bare(clock="bus") as (robot, listener):
+        feeder = SyncFeeder(robot.bus.channel_id, 10_000, 0.0)
+        try:
+            feeder.send(1_000_000, 1)
+            robot.wait_for(lambda s: s.time_sync is not None, 1.0, "a sync")
+            done = threading.Event()
+            threading.Thread(target=lambda: (robot.sleep(0.1), done.set()), daemon=True).start()
+            time.sleep(0.1)
+            feeder.send(1_010_000, 2)
+            time.sleep(0.01)
+            feeder.send(1_150_000, 16)  # 13 lost, but 140 ms of the robot's time passed
+            assert done.wait(1.0)
+        finally:
+            feeder.bus.shutdown()
+
+
 def test_receive_buffer_is_asked_for_only_when_given():
     """The socket option path on any socket (AF_CAN is not available outside the VM)."""
     import socket as pysocket

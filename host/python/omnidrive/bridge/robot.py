@@ -347,10 +347,18 @@ class Robot:
                                f"last status: {st.status}{lost}")
         return s
 
-    def _wait(self, predicate: Callable[[RobotState], bool], timeout: float, what: str) -> Optional[RobotState]:
+    def _wait(self, predicate: Callable[[RobotState], bool], timeout: float, what: str,
+              count_blind: bool = False) -> Optional[RobotState]:
         """The state once ``predicate`` holds, ``None`` once `timeout` has passed in the
         Robot's clock; with the bus clock raises :class:`RobotTimeout` when the simulator
-        stalls."""
+        stalls.
+
+        With the bus clock a timeout counts only the simulated time this Robot saw: ticks
+        whose Fw_Time_Sync its socket dropped (a gap in their tick counter: the process did
+        not keep up, e.g. a loaded emulated VM) are time in which it could not have seen an
+        answer, and the first frames after such a gap are a sync and then the answer, so
+        counting the gap would time out one frame before the answer. `count_blind` counts
+        them too (a sleep is about the robot's time, not what was seen)."""
         if self.clock == "wall":
             deadline = self._wall() + timeout
             with self._cond:
@@ -368,7 +376,7 @@ class Robot:
         start = self._wall()
         began = time.time()  # the clock of received frames' timestamps
         with self._cond:
-            prev = None
+            prev, prev_missed = None, 0
             elapsed = 0.0
             while True:
                 st = self._tracker.state
@@ -377,8 +385,13 @@ class Robot:
                 sync = st.time_sync
                 if sync is not None and sync.timestamp >= began and sync is not prev:
                     if prev is not None and sync.time_us > prev.time_us:
-                        elapsed += (sync.time_us - prev.time_us) * 1e-6
-                    prev = sync
+                        dt = (sync.time_us - prev.time_us) * 1e-6
+                        ticks = (sync.tick - prev.tick) % 65536
+                        blind = st.syncs_missed - prev_missed
+                        if not count_blind and blind > 0 and 0 < ticks < 32768:
+                            dt *= max(0, ticks - blind) / ticks
+                        elapsed += dt
+                    prev, prev_missed = sync, st.syncs_missed
                 if elapsed >= timeout:
                     return None
                 ref = self._last_sync_wall if self._last_sync_wall is not None else start
@@ -409,7 +422,7 @@ class Robot:
         if self.clock == "wall":
             self._wall_sleep(seconds)
         else:
-            self._wait(lambda s: False, seconds, f"{seconds:g} simulated s to pass")
+            self._wait(lambda s: False, seconds, f"{seconds:g} simulated s to pass", count_blind=True)
 
     def _bus_time(self) -> Optional[float]:
         sync = self._tracker.state.time_sync  # an immutable snapshot: read without the lock
