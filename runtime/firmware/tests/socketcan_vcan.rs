@@ -123,7 +123,17 @@ fn firmware_binary_on_vcan0_reports_and_stops_on_sigterm() {
         if let Some(f) = recv_frame(&mut bus, Duration::from_millis(50)) {
             seen.push(f.to_string());
         }
-        if child.try_wait().unwrap().is_some() && seen.len() >= 6 {
+        if child.try_wait().unwrap().is_some() {
+            // vcan delivers on send: everything the firmware sent before it exited is queued
+            // on our socket already, however far behind this reader runs (a loaded VM once
+            // stopped reading three frames short of the IDLE requests). Drain it.
+            loop {
+                match bus.recv(Duration::from_millis(50)).unwrap() {
+                    Some(RxEvent::Frame(f)) => seen.push(f.to_string()),
+                    Some(_) => {}
+                    None => break, // the queue is empty
+                }
+            }
             break;
         }
     }
