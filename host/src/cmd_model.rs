@@ -34,7 +34,7 @@ pub struct CompileArgs {
     /// Also write Rust source (`<output>.rs`) that embeds the blob.
     #[arg(long, value_enum, default_value_t = Emit::Blob)]
     pub emit: Emit,
-    /// Override the input normalisation recorded in the ONNX metadata (raw255, unit, imagenet).
+    /// Override the input normalisation recorded in the ONNX metadata (raw255, unit, imagenet, perframe).
     #[arg(long)]
     pub input_norm: Option<String>,
     /// Override the action names (comma-separated).
@@ -77,7 +77,7 @@ pub struct VerifyArgs {
 fn options(input_norm: &Option<String>, actions: &Option<String>, rlsrl: bool, crop: bool) -> Result<CompileOptions> {
     let mut ov = MetaOverrides::default();
     if let Some(n) = input_norm {
-        ov.normalisation = Some(parse_normalisation(n).with_context(|| format!("--input-norm {n}: use raw255, unit or imagenet"))?);
+        ov.normalisation = Some(parse_normalisation(n).with_context(|| format!("--input-norm {n}: use raw255, unit, imagenet or perframe"))?);
     }
     if let Some(a) = actions {
         ov.actions = Some(a.split(',').map(|s| s.trim().to_string()).collect());

@@ -291,6 +291,11 @@ pub struct PipelineArgs {
     /// Distillation loss: rlsrl (robotics-rl-srl's), rlsrl-plain, kl.
     #[arg(long, default_value = "rlsrl")]
     pub loss: String,
+    /// Student input normalisation, recorded in its blob and applied by the runtime:
+    /// imagenet (fixed mean/std), perframe (each channel standardised over the frame, which
+    /// removes the camera's exposure and white balance), raw255, unit.
+    #[arg(long, default_value = "imagenet", value_parser = ["imagenet", "perframe", "raw255", "unit"])]
+    pub norm: String,
     /// Render with robotics-rl-srl's images from this folder.
     #[arg(long)]
     pub assets: Option<PathBuf>,
@@ -616,6 +621,8 @@ pub fn pipeline(a: &PipelineArgs) -> Result<()> {
             &a.seed.to_string(),
             "--loss",
             &a.loss,
+            "--norm",
+            &a.norm,
         ]);
         println!(
             "stage {n}/3: distilling {} into {}",
@@ -743,6 +750,7 @@ pub fn pipeline(a: &PipelineArgs) -> Result<()> {
         a.walker_tasks.iter().map(|t| t.name()).collect::<Vec<_>>().join(",").into(),
     );
     m.meta.insert("loss".into(), a.loss.clone().into());
+    m.meta.insert("norm".into(), a.norm.clone().into());
     m.meta.insert("randomization".into(), a.randomize.then(|| Randomization::STANDARD.to_json()).into());
     m.meta.insert("eval_seed".into(), eval_seed.into());
     m.meta.insert(

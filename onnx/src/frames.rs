@@ -108,37 +108,58 @@ pub fn noise_frames(height: usize, width: usize, n: usize, seed: u64) -> Vec<Fra
         .collect()
 }
 
-/// The normalised value of channel `k` (in the model's channel order) of pixel `(y, x)`.
-fn value(spec: &InputSpec, f: &Frame, y: usize, x: usize, k: usize) -> f64 {
-    let src = match spec.channel_order {
+/// The frame normalised as `spec` says, `(y·width + x)·3 + k` with `k` in the model's
+/// channel order, in `f64` (the reference the runtime's `f32` preprocessing is held to).
+fn normalised(spec: &InputSpec, f: &Frame) -> Vec<f64> {
+    let src = |k: usize| match spec.channel_order {
         ChannelOrder::Rgb => k,
         ChannelOrder::Bgr => 2 - k,
     };
-    let p = f.rgb[(y * f.width + x) * 3 + src] as f64;
-    match spec.normalisation {
-        Normalisation::Raw255 => p,
-        Normalisation::Unit => p / 255.0,
-        Normalisation::MeanStd { mean, std } => (p / 255.0 - mean[k] as f64) / std[k] as f64,
+    let n = (f.height * f.width) as f64;
+    let mut stats = [(0.0f64, 1.0f64); 3];
+    if let Normalisation::PerFrame { eps } = spec.normalisation {
+        for (k, st) in stats.iter_mut().enumerate() {
+            let ch = f.rgb.chunks_exact(3).map(|p| p[src(k)] as f64);
+            let mean = ch.clone().sum::<f64>() / n;
+            let var = ch.map(|v| (v - mean) * (v - mean)).sum::<f64>() / n;
+            *st = (mean, var.sqrt() + eps as f64);
+        }
     }
+    f.rgb
+        .chunks_exact(3)
+        .flat_map(|px| {
+            (0..3).map(move |k| {
+                let p = px[src(k)] as f64;
+                match spec.normalisation {
+                    Normalisation::Raw255 => p,
+                    Normalisation::Unit => p / 255.0,
+                    Normalisation::MeanStd { mean, std } => (p / 255.0 - mean[k] as f64) / std[k] as f64,
+                    Normalisation::PerFrame { .. } => (p - stats[k].0) / stats[k].1,
+                }
+            })
+        })
+        .collect()
 }
 
 /// The model's input tensor for `f` in `C,H,W` order of the model tensor (with the
 /// robotics-rl-srl transpose applied when `spec.transpose_hw`).
 pub fn model_input(spec: &InputSpec, f: &Frame) -> Vec<f64> {
     let (h, w) = (f.height, f.width);
+    let v = normalised(spec, f);
+    let value = |y: usize, x: usize, k: usize| v[(y * w + x) * 3 + k];
     let mut out = Vec::with_capacity(3 * h * w);
     for k in 0..3 {
         if spec.transpose_hw {
             // tensor rows are image columns
             for x in 0..w {
                 for y in 0..h {
-                    out.push(value(spec, f, y, x, k));
+                    out.push(value(y, x, k));
                 }
             }
         } else {
             for y in 0..h {
                 for x in 0..w {
-                    out.push(value(spec, f, y, x, k));
+                    out.push(value(y, x, k));
                 }
             }
         }
@@ -150,14 +171,7 @@ pub fn model_input(spec: &InputSpec, f: &Frame) -> Vec<f64> {
 /// starts with the layout transpose, otherwise the model tensor as `[1, 3, H', W']`.
 pub fn onnx_input(spec: &InputSpec, layout: &InputLayout, f: &Frame) -> (Vec<usize>, Vec<f32>) {
     if layout.onnx_input_nhwc {
-        let mut out = Vec::with_capacity(3 * f.height * f.width);
-        for y in 0..f.height {
-            for x in 0..f.width {
-                for k in 0..3 {
-                    out.push(value(spec, f, y, x, k) as f32);
-                }
-            }
-        }
+        let out = normalised(spec, f).into_iter().map(|v| v as f32).collect();
         (vec![1, f.height, f.width, 3], out)
     } else {
         let t = spec.tensor_shape();

@@ -29,7 +29,7 @@ pub struct ModelMeta {
 /// Command-line overrides (each replaces the metadata value).
 #[derive(Debug, Clone, Default)]
 pub struct MetaOverrides {
-    /// `raw255`, `unit` or `imagenet`.
+    /// `raw255`, `unit`, `imagenet` or `perframe`.
     pub normalisation: Option<Normalisation>,
     /// Action names.
     pub actions: Option<Vec<String>>,
@@ -45,6 +45,7 @@ pub fn parse_normalisation(s: &str) -> Option<Normalisation> {
         "raw255" => Some(Normalisation::Raw255),
         "unit" => Some(Normalisation::Unit),
         "imagenet" => Some(Normalisation::IMAGENET),
+        "perframe" => Some(Normalisation::PER_FRAME),
         _ => None,
     }
 }
@@ -67,6 +68,17 @@ pub fn read(md: &HashMap<String, String>, ov: &MetaOverrides) -> Result<ModelMet
     let normalisation = match (&ov.normalisation, md.get("omnidrive.normalisation")) {
         (Some(n), _) => *n,
         (None, Some(name)) => match parse_normalisation(name) {
+            Some(Normalisation::PerFrame { .. }) => match md.get("omnidrive.perframe_eps_u8") {
+                None => Normalisation::PER_FRAME,
+                Some(s) => match s.trim().parse::<f32>() {
+                    Ok(eps) if eps.is_finite() && eps > 0.0 => Normalisation::PerFrame { eps },
+                    _ => {
+                        return Err(CompileError::Metadata(format!(
+                            "omnidrive.perframe_eps_u8 = {s:?} must be a positive number of grey levels (the exporter writes 1.0)"
+                        )));
+                    }
+                },
+            },
             Some(n) => n,
             None => {
                 // Any other mode is stored as per-channel mean/std in uint8 units.
@@ -74,7 +86,7 @@ pub fn read(md: &HashMap<String, String>, ov: &MetaOverrides) -> Result<ModelMet
                 Normalisation::MeanStd { mean: m.map(|v| v / 255.0), std: s.map(|v| v / 255.0) }
             }
         },
-        (None, None) => return Err(missing("input normalisation", "--input-norm raw255|unit|imagenet")),
+        (None, None) => return Err(missing("input normalisation", "--input-norm raw255|unit|imagenet|perframe")),
     };
     let channel_order = match md.get("omnidrive.channel_order").map(String::as_str) {
         None | Some("RGB") => ChannelOrder::Rgb,
@@ -102,4 +114,35 @@ pub fn read(md: &HashMap<String, String>, ov: &MetaOverrides) -> Result<ModelMet
     let dim = |k: &str| md.get(k).and_then(|v| v.parse::<u32>().ok());
     let image_size = dim("omnidrive.input_height").zip(dim("omnidrive.input_width"));
     Ok(ModelMeta { normalisation, channel_order, rlsrl_layout, actions, crop, image_size })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn md(pairs: &[(&str, &str)]) -> HashMap<String, String> {
+        let mut m: HashMap<String, String> = [("omnidrive.action_names", r#"["+x","-x","+y","-y"]"#)]
+            .iter()
+            .map(|(k, v)| (k.to_string(), v.to_string()))
+            .collect();
+        m.extend(pairs.iter().map(|(k, v)| (k.to_string(), v.to_string())));
+        m
+    }
+
+    #[test]
+    fn perframe_reads_its_eps_and_refuses_a_bad_one() {
+        let ov = MetaOverrides::default();
+        let n = |pairs: &[(&str, &str)]| read(&md(pairs), &ov).map(|m| m.normalisation);
+        assert_eq!(n(&[("omnidrive.normalisation", "perframe")]).unwrap(), Normalisation::PER_FRAME);
+        assert_eq!(
+            n(&[("omnidrive.normalisation", "perframe"), ("omnidrive.perframe_eps_u8", "2.5")]).unwrap(),
+            Normalisation::PerFrame { eps: 2.5 }
+        );
+        for bad in ["0", "-1", "nan", "x"] {
+            let e = n(&[("omnidrive.normalisation", "perframe"), ("omnidrive.perframe_eps_u8", bad)]).unwrap_err();
+            assert!(e.to_string().contains("perframe_eps_u8"), "{bad}: {e}");
+        }
+        assert_eq!(n(&[("omnidrive.normalisation", "imagenet")]).unwrap(), Normalisation::IMAGENET);
+        assert_eq!(parse_normalisation("perframe"), Some(Normalisation::PER_FRAME));
+    }
 }

@@ -203,7 +203,39 @@ pub fn preprocess(spec: &InputSpec, frame: &Frame<'_>, out: &mut [f32]) -> Resul
             }
         }
     }
+    if let Normalisation::PerFrame { eps } = spec.normalisation {
+        standardise_channels(out, eps);
+    }
     Ok(())
+}
+
+/// [`Normalisation::PerFrame`], in place on an HWC tensor of grey levels: per channel, the
+/// mean and population variance are summed in `f64` (exact enough that the order of the
+/// pixels does not matter at `f32` precision), then `(p − μ) / (σ + eps)` in `f32` (μ and σ rounded to `f32` first),, the
+/// arithmetic `omnidrive.distill.model_input` uses.
+fn standardise_channels(out: &mut [f32], eps: f32) {
+    let n = (out.len() / 3) as f64;
+    let mut sum = [0f64; 3];
+    for px in out.chunks_exact(3) {
+        for k in 0..3 {
+            sum[k] += f64::from(px[k]);
+        }
+    }
+    let mean = sum.map(|s| s / n);
+    let mut sq = [0f64; 3];
+    for px in out.chunks_exact(3) {
+        for k in 0..3 {
+            let d = f64::from(px[k]) - mean[k];
+            sq[k] += d * d;
+        }
+    }
+    let denom = sq.map(|s| libm::sqrt(s / n) as f32 + eps);
+    let shift = mean.map(|m| m as f32);
+    for px in out.chunks_exact_mut(3) {
+        for k in 0..3 {
+            px[k] = (px[k] - shift[k]) / denom[k];
+        }
+    }
 }
 
 /// Maps an area-averaged pixel value `p` (0..255) of model channel `k`, computed in the same
@@ -213,5 +245,7 @@ fn normalise(n: &Normalisation, k: usize, p: f32) -> f32 {
         Normalisation::Raw255 => p,
         Normalisation::Unit => p / 255.0,
         Normalisation::MeanStd { mean, std } => (p / 255.0 - mean[k]) / std[k],
+        // grey levels now; `standardise_channels` maps them once the whole frame is known
+        Normalisation::PerFrame { .. } => p,
     }
 }

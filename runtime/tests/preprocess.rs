@@ -268,3 +268,48 @@ fn upscale_is_a_box_filter_and_any_size_is_accepted() {
         }
     }
 }
+
+#[test]
+fn per_frame_normalisation_standardises_each_channel() {
+    let (w, h) = (9, 6);
+    let px = |x: usize, y: usize, k: usize| ((x * 23 + y * 41 + k * 70) % 200 + 20) as u8;
+    let data = frame_bytes(w, h, px);
+    let spec = InputSpec::rgb(h as u32, w as u32, Normalisation::PER_FRAME);
+    let mut out = vec![0.0; w * h * 3];
+    preprocess(&spec, &Frame::rgb8(&data, w, h), &mut out).unwrap();
+    let n = (w * h) as f64;
+    for k in 0..3 {
+        let raw: Vec<f64> = (0..w * h).map(|i| data[i * 3 + k] as f64).collect();
+        let mean = raw.iter().sum::<f64>() / n;
+        let std = (raw.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n).sqrt();
+        for i in 0..w * h {
+            let want = (raw[i] - mean) / (std + 1.0);
+            assert!((out[i * 3 + k] as f64 - want).abs() < 1e-5, "channel {k} pixel {i}: {} vs {want}", out[i * 3 + k]);
+        }
+        // mean 0, standard deviation σ/(σ+1)
+        let m: f64 = (0..w * h).map(|i| out[i * 3 + k] as f64).sum::<f64>() / n;
+        assert!(m.abs() < 1e-6, "channel {k} mean {m}");
+    }
+}
+
+#[test]
+fn per_frame_normalisation_removes_exposure_and_white_balance() {
+    // The same scene under half the light and a warmer white balance (R ×0.75, B ×0.5) and
+    // a black-level offset: with a negligible eps the model input is the same.
+    let (w, h) = (8, 8);
+    let scene = |x: usize, y: usize, k: usize| ((x * 29 + y * 13 + k * 50) % 60 * 4) as u8;
+    let gain = [0.5, 0.75, 0.25];
+    let bright = frame_bytes(w, h, scene);
+    let dim = frame_bytes(w, h, |x, y, k| (scene(x, y, k) as f32 * gain[k]) as u8 + 10);
+    let spec = InputSpec::rgb(4, 4, Normalisation::PerFrame { eps: 1e-6 });
+    let (mut a, mut b) = (vec![0.0; 48], vec![0.0; 48]);
+    preprocess(&spec, &Frame::rgb8(&bright, w, h), &mut a).unwrap();
+    preprocess(&spec, &Frame::rgb8(&dim, w, h), &mut b).unwrap();
+    for (i, (x, y)) in a.iter().zip(&b).enumerate() {
+        assert!((x - y).abs() < 1e-4, "element {i}: {x} vs {y}");
+    }
+    // A flat frame stays finite: all zeros.
+    let flat = vec![77u8; w * h * 3];
+    preprocess(&InputSpec::rgb(4, 4, Normalisation::PER_FRAME), &Frame::rgb8(&flat, w, h), &mut a).unwrap();
+    assert!(a.iter().all(|v| *v == 0.0));
+}

@@ -24,7 +24,7 @@ fn each_inconsistency_is_refused_with_its_op() {
     let blob: &'static [u8] = Box::leak(blob.clone().into_boxed_slice());
     let base: Header<'static> = Model::load(blob).unwrap().header().clone();
     let t1 = base.ops[0].output;
-    let mutations: [Mutation; 17] = [
+    let mutations: [Mutation; 19] = [
         ("conv padding >= kernel", Some(0), |h| {
             conv_of(h).pad = [3, 1, 1, 1]
         }),
@@ -69,6 +69,12 @@ fn each_inconsistency_is_refused_with_its_op() {
                 mean: [0.0; 3],
                 std: [1.0, 0.0, 1.0],
             }
+        }),
+        ("per-frame eps 0", None, |h| {
+            h.input_spec.normalisation = Normalisation::PerFrame { eps: 0.0 }
+        }),
+        ("per-frame eps NaN", None, |h| {
+            h.input_spec.normalisation = Normalisation::PerFrame { eps: f32::NAN }
         }),
     ];
     for (what, op, mutate) in mutations {

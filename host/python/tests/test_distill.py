@@ -124,6 +124,22 @@ def test_model_input_equals_the_exported_specs_preprocessing():
     assert torch.allclose(got, want, atol=1e-5)
 
 
+def test_perframe_model_input_equals_prepare_and_ignores_exposure():
+    spec = InputSpec.make(8, 6, "rlsrl", "perframe")
+    frames = (np.random.default_rng(3).integers(0, 64, (2, 8, 6, 3)) * 4).astype(np.uint8)
+    want = torch.from_numpy(spec.prepare(frames)).permute(0, 3, 2, 1)
+    got = model_input(torch.from_numpy(frames), spec)
+    assert torch.equal(got, want)  # same float32 arithmetic, bit for bit
+    # each channel of each frame: mean 0, std sigma / (sigma + 1)
+    x = got.double()
+    assert x.mean(dim=(2, 3)).abs().max() < 1e-6
+    sigma = torch.from_numpy(frames.astype(np.float64)).std(dim=(1, 2), unbiased=False)
+    assert torch.allclose(x.std(dim=(2, 3), unbiased=False), sigma / (sigma + 1), atol=1e-5)
+    # half the light and a black level of 10: nearly the same input (eps is 1 grey level)
+    dim = (frames // 2 + 10).astype(np.uint8)
+    assert (model_input(torch.from_numpy(dim), spec) - got).abs().max() < 0.05
+
+
 # ---------------------------------------------------------------- dataset
 
 def test_loads_the_layout_with_and_without_jpg_extension(tmp_path):

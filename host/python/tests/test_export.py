@@ -107,6 +107,14 @@ def test_metadata_round_trip(tmp_path):
     assert not any(t.data_location == onnx.TensorProto.EXTERNAL for t in m.graph.initializer)
 
 
+def test_perframe_metadata_round_trip(tmp_path):
+    spec = InputSpec.make(*TINY_INPUT, layout="nchw", normalisation="perframe")
+    export(TinyCNN(), spec, tmp_path / "m.onnx")
+    assert read_spec(tmp_path / "m.onnx").normalisation == "perframe"
+    md = {p.key: p.value for p in onnx.load(str(tmp_path / "m.onnx")).metadata_props}
+    assert md["omnidrive.perframe_eps_u8"] == "1.0"
+
+
 def test_prepare_normalises_in_u8_units():
     spec = InputSpec.make(2, 2, layout="nchw", normalisation="imagenet")
     f = np.full((1, 2, 2, 3), 255, np.uint8)

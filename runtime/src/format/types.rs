@@ -80,9 +80,23 @@ pub enum Normalisation {
         /// Per-channel standard deviation of `p / 255` (> 0).
         std: [f32; 3],
     },
+    /// `x = (p − μ[k]) / (σ[k] + eps)` with `μ[k]`, `σ[k]` the mean and (population)
+    /// standard deviation of channel `k` over this frame's model input (after crop and
+    /// resize), in grey levels. Why: a camera's exposure, gain and white balance scale and
+    /// shift each channel, and this removes exactly that, so a student trained with it does
+    /// not have to learn every lighting it may meet; `eps` (grey levels) keeps a flat frame
+    /// finite. Appended last, so blobs of the earlier variants decode unchanged.
+    PerFrame {
+        /// Added to σ, grey levels (> 0); [`Normalisation::PER_FRAME`] uses 1.
+        eps: f32,
+    },
 }
 
 impl Normalisation {
+    /// Per-frame, per-channel standardisation with `eps` = 1 grey level, as
+    /// `omnidrive.distill --norm perframe` trains with.
+    pub const PER_FRAME: Normalisation = Normalisation::PerFrame { eps: 1.0 };
+
     /// ImageNet mean/std (RGB order), as torchvision and robotics-rl-srl training use.
     pub const IMAGENET: Normalisation = Normalisation::MeanStd {
         mean: [0.485, 0.456, 0.406],

@@ -112,6 +112,11 @@ fn same_or_disjoint(a: &Range<u64>, b: &Range<u64>) -> bool {
 }
 
 fn check_norm(n: &Normalisation) -> R<()> {
+    if let Normalisation::PerFrame { eps } = n {
+        if !(eps.is_finite() && *eps > 0.0) {
+            return bad(None, "per-frame normalisation eps must be finite and > 0");
+        }
+    }
     if let Normalisation::MeanStd { mean, std } = n {
         let ok =
             mean.iter().all(|m| m.is_finite()) && std.iter().all(|s| s.is_finite() && *s > 0.0);

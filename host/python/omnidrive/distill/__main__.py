@@ -39,7 +39,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="rlsrl: robotics-rl-srl's loss as its train() runs it (softmax applied "
                         "again to the student's probabilities, T=0.1 on both); rlsrl-plain: its "
                         "other branch (no T on the student); kl: KL on the student's logits")
-    t.add_argument("--norm", choices=["imagenet", "raw255", "unit"], default="imagenet",
+    t.add_argument("--norm", choices=["imagenet", "raw255", "unit", "perframe"], default="imagenet",
                    help="input normalisation (recorded in the ONNX metadata; the runtime applies it)")
     t.add_argument("--limit", type=int, default=None, help="use at most this many frames per dataset")
     t.add_argument("--threads", type=int, default=int(os.environ.get("OMNIDRIVE_TORCH_THREADS", "2")),
@@ -57,6 +57,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "(omnidrive eval --robustness)")
     c.add_argument("--discorl", type=Path, help="robustness.json of the published DisCoRL student")
     c.add_argument("--baseline", type=Path, help="robustness.json of the previous bundled student")
+    c.add_argument("--baseline-label", default="the previous bundled student",
+                   help="what the --baseline student is, for its section's heading")
     c.add_argument("--demo", type=Path, action="append", default=[], help="omnidrive demo --json output (repeat)")
     c.add_argument("--reproducibility", type=Path, help="JSON of scripts/student-repro (two runs compared)")
     c.add_argument("--test-seed-note", default="", help="one sentence on the evaluation seeds")
@@ -142,7 +144,7 @@ def main(argv: Optional[List[str]] = None) -> int:
             from .card import CardExtras, model_card
 
             extras = CardExtras(robustness=args.robustness, discorl=args.discorl, baseline=args.baseline,
-                                demos=args.demo, reproducibility=args.reproducibility,
+                                baseline_label=args.baseline_label, demos=args.demo, reproducibility=args.reproducibility,
                                 test_seed_note=args.test_seed_note)
             args.output.write_text(model_card(args.run, args.command, extras=extras))
             print(f"wrote {args.output}")

@@ -18,7 +18,7 @@ from typing import Callable, List, Optional
 import numpy as np
 import torch
 
-from ..export.preprocess import LAYOUTS, InputSpec
+from ..export.preprocess import LAYOUTS, PERFRAME_EPS_U8, InputSpec
 from .dataset import DistillData
 from .loss import MODES, TEMPERATURE, kd_loss
 from .student import make_student
@@ -91,9 +91,16 @@ def model_input(frames_u8: torch.Tensor, spec: InputSpec) -> torch.Tensor:
     x = frames_u8.float()
     if spec.channel_order == "BGR":
         x = x.flip(-1)
-    mean = torch.tensor(spec.mean_u8, dtype=torch.float32)
-    std = torch.tensor(spec.std_u8, dtype=torch.float32)
-    x = (x - mean) / std
+    if spec.normalisation == "perframe":
+        # per frame and channel, as `InputSpec.prepare` and the runtime compute it
+        x64 = x.double()
+        m = x64.mean(dim=(1, 2), keepdim=True)
+        sd = ((x64 - m) ** 2).mean(dim=(1, 2), keepdim=True).sqrt()
+        x = (x - m.float()) / (sd.float() + PERFRAME_EPS_U8)
+    else:
+        mean = torch.tensor(spec.mean_u8, dtype=torch.float32)
+        std = torch.tensor(spec.std_u8, dtype=torch.float32)
+        x = (x - mean) / std
     perm = LAYOUTS[spec.layout]
     return x.permute(*perm).contiguous() if perm else x.permute(0, 3, 1, 2).contiguous()
 

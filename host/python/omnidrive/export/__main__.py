@@ -28,9 +28,9 @@ def build_parser() -> argparse.ArgumentParser:
     src.add_argument("--synth", help="generated student: 'custom_cnn:SIZE' or 'tiny'")
     p.add_argument("--state-dict", type=Path, help="weights for --module (torch.save'd state dict)")
     p.add_argument("-o", "--output", type=Path, required=True, help="ONNX file to write")
-    p.add_argument("--input-norm", choices=["raw255", "imagenet", "unit"], default="raw255",
+    p.add_argument("--input-norm", choices=["raw255", "imagenet", "unit", "perframe"], default="raw255",
                    help="how the student expects pixels: raw255 (robotics-rl-srl evaluation), "
-                        "imagenet (its training), unit (x/255)")
+                        "imagenet (its training), unit (x/255), perframe (each channel standardised over the frame)")
     p.add_argument("--layout", choices=["rlsrl", "nchw"], default=None,
                    help="rlsrl: (N,H,W,C) frames transposed to (N,C,W,H) [default for --pickle]; "
                         "nchw: plain PyTorch [default for --module]")

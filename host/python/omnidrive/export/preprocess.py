@@ -35,7 +35,12 @@ LAYOUTS = {
     "rlsrl": (0, 3, 2, 1),
 }
 
-NORMALISATIONS = ("raw255", "imagenet", "unit")
+NORMALISATIONS = ("raw255", "imagenet", "unit", "perframe")
+
+#: ``perframe``: each channel standardised over the frame, ``(u8 - mean) / (std + eps)``
+#: with ``eps`` in grey levels -- the runtime's ``Normalisation::PER_FRAME``. It removes a
+#: camera's exposure, gain and white balance, which the other modes leave to the model.
+PERFRAME_EPS_U8 = 1.0
 
 
 class SpecError(ValueError):
@@ -61,10 +66,12 @@ class InputSpec:
     def make(height: int, width: int, layout: str, normalisation: str,
              action_names: Sequence[str] = OMNIROBOT_ACTIONS,
              channel_order: str = "RGB") -> "InputSpec":
-        """Builds a spec from a normalisation *name* (raw255, imagenet or unit)."""
+        """Builds a spec from a normalisation *name* (raw255, imagenet, unit or perframe).
+
+        ``perframe`` has no fixed mean/std: they are the frame's own (see `prepare`)."""
         if layout not in LAYOUTS:
             raise SpecError(f"unknown layout {layout!r}; use one of {sorted(LAYOUTS)}")
-        if normalisation == "raw255":
+        if normalisation in ("raw255", "perframe"):
             mean, std = (0.0,) * 3, (1.0,) * 3
         elif normalisation == "unit":
             mean, std = (0.0,) * 3, (255.0,) * 3
@@ -110,6 +117,8 @@ class InputSpec:
             "omnidrive.input_mean_u8": json.dumps([float(m) for m in self.mean_u8]),
             "omnidrive.input_std_u8": json.dumps([float(s) for s in self.std_u8]),
             "omnidrive.action_names": json.dumps(list(self.action_names)),
+            **({"omnidrive.perframe_eps_u8": json.dumps(PERFRAME_EPS_U8)}
+               if self.normalisation == "perframe" else {}),
             "omnidrive.output": "logits",
             "omnidrive.postprocess": "softmax",
         }
@@ -147,8 +156,24 @@ class InputSpec:
                             f"{(self.height, self.width, self.channels)}")
         if self.channel_order == "BGR":
             f = f[..., ::-1]
-        x = (f.astype(np.float32) - np.asarray(self.mean_u8, np.float32)) / np.asarray(
-            self.std_u8, np.float32)
+        if self.normalisation == "perframe":
+            x = standardise_per_frame(f)
+        else:
+            x = (f.astype(np.float32) - np.asarray(self.mean_u8, np.float32)) / np.asarray(
+                self.std_u8, np.float32)
         if self.layout == "rlsrl":
             return np.ascontiguousarray(x, dtype=np.float32)
         return np.ascontiguousarray(x.transpose(0, 3, 1, 2), dtype=np.float32)
+
+
+def standardise_per_frame(frames_nhwc: np.ndarray, eps: float = PERFRAME_EPS_U8) -> np.ndarray:
+    """(N, H, W, C) grey levels -> float32 ``(x - mean) / (std + eps)`` per frame and channel.
+
+    The runtime's arithmetic: mean and population variance in float64, rounded to float32,
+    then the subtraction and division in float32.
+    """
+    x64 = np.asarray(frames_nhwc, dtype=np.float64)
+    mean = x64.mean(axis=(1, 2), keepdims=True)
+    std = np.sqrt(((x64 - mean) ** 2).mean(axis=(1, 2), keepdims=True))
+    denom = std.astype(np.float32) + np.float32(eps)
+    return (x64.astype(np.float32) - mean.astype(np.float32)) / denom
