@@ -26,6 +26,7 @@ class CardExtras:
     robustness: Optional[Path] = None        # `omnidrive eval --robustness` of the bundled student
     discorl: Optional[Path] = None           # the same for the published DisCoRL student
     baseline: Optional[Path] = None          # the same for the previous bundled student
+    baseline_label: str = "the previous bundled student"  # the heading's name for it
     demos: List[Path] = field(default_factory=list)  # `omnidrive demo --json` files
     reproducibility: Optional[Path] = None   # scripts/student-repro output
     test_seed_note: str = ""
@@ -188,7 +189,7 @@ def model_card(run: Path, command: str, stage: str = "stage3",
     base = _load(extras.baseline)
     if base is not None:
         lines += [
-            "## The previous bundled student (procedural look only, no randomisation) on the same conditions",
+            f"## {extras.baseline_label[:1].upper()}{extras.baseline_label[1:]}, on the same conditions",
             "",
             *robustness_table(base),
             "",
@@ -198,7 +199,10 @@ def model_card(run: Path, command: str, stage: str = "stage3",
         "",
         f"* srl_zoo CustomCNN (3× conv/BN/ReLU/max-pool, 64 channels) + Linear({64 if log['config']['size'] == 64 else 2304}, 4),"
         f" input {log['config']['size']}×{log['config']['size']} RGB, robotics-rl-srl layout (H/W transpose),"
-        f" {log['config']['normalisation']} normalisation (recorded in the blob; the runtime applies it)",
+        f" {log['config']['normalisation']} normalisation"
+        + (" (each channel standardised over the frame, (u8 − μ)/(σ + 1): the camera's exposure, gain and"
+           " white balance drop out)" if log['config']['normalisation'] == "perframe" else "")
+        + " (recorded in the blob; the runtime applies it)",
         "* outputs logits for +x, −x, +y, −y (0.1 m steps); the action is the argmax",
         "",
         "## Data and training",
