@@ -211,8 +211,8 @@ pub fn preprocess(spec: &InputSpec, frame: &Frame<'_>, out: &mut [f32]) -> Resul
 
 /// [`Normalisation::PerFrame`], in place on an HWC tensor of grey levels: per channel, the
 /// mean and population variance are summed in `f64` (exact enough that the order of the
-/// pixels does not matter at `f32` precision), then `(p − μ) / (σ + eps)` in `f32` (μ and σ rounded to `f32` first),, the
-/// arithmetic `omnidrive.distill.model_input` uses.
+/// pixels does not matter at `f32` precision), rounded to `f32`, then `(p − μ) / (σ + eps)`
+/// in `f32`: the arithmetic of `omnidrive.distill.model_input` and `InputSpec.prepare`.
 fn standardise_channels(out: &mut [f32], eps: f32) {
     let n = (out.len() / 3) as f64;
     let mut sum = [0f64; 3];
