@@ -78,12 +78,15 @@ fn frames_cross_vcan0_and_the_kernel_filter_drops_foreign_ids() {
         .unwrap();
     let got = recv_frame(&mut fw, Duration::from_secs(2)).expect("rtr");
     assert!(got.is_remote_frame() && got.dlc() == 8);
-    // recv honours its timeout.
+    // recv honours its timeout: it blocks, then returns None. Loose bounds on purpose: in
+    // an emulated guest the kernel's socket timer and CLOCK_MONOTONIC disagree by several
+    // ms (measured: 42.4 ms for a 50 ms timeout under load), and a loaded host only makes
+    // the wait longer; the test is that it neither returns at once nor blocks for good.
     let t0 = Instant::now();
     assert!(fw.recv(Duration::from_millis(50)).unwrap().is_none());
     let waited = t0.elapsed();
     assert!(
-        waited >= Duration::from_millis(45) && waited < Duration::from_secs(1),
+        waited >= Duration::from_millis(25) && waited < Duration::from_secs(30),
         "{waited:?}"
     );
 }
