@@ -32,7 +32,8 @@ robot.arm(timeout=10)
 robot.set_mode("teleop", timeout=5)
 robot.velocity(vx, 0.0, 0.0)
 print("DRIVING", flush=True)
-holding, seen = False, robot.keepalive_interruptions
+# seen = 0, not the current count: a keep-alive starved before this line is re-commanded too
+holding, seen = False, 0
 while True:
     ready, _, _ = select.select([sys.stdin], [], [], 0.02)
     if ready:

@@ -362,9 +362,11 @@ def test_live_sigstopped_bridge_stops_within_the_deadman_and_does_not_resume(liv
         return "".join(said) + (rest or "")
 
     try:
-        said.append(driver.stdout.readline())
-        if said[-1].strip() != "DRIVING":
-            pytest.fail(f"the driving script did not start driving: {driver_output()}")
+        # The bridge may log (a starved keep-alive: the script re-commands it) before DRIVING.
+        while said[-1:] != ["DRIVING\n"]:
+            said.append(driver.stdout.readline())
+            if said[-1] == "":
+                pytest.fail(f"the driving script did not start driving: {driver_output()}")
 
         def driving(fr):
             return any(fid < 0x100 and fid & 0x1F == 0x0D and len(b) == 8 and abs(struct.unpack("<f", b[:4])[0]) > 0.05
