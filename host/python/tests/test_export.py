@@ -57,6 +57,36 @@ def test_tiny_cnn_export_matches_pytorch(tmp_path):
     assert a.max_abs < 1e-4
 
 
+def test_export_bytes_do_not_name_the_checkout_or_the_venv(tmp_path):
+    """torch's exporter records each node's Python stack with absolute paths; kept, the same
+    student exported from two checkouts gave different bytes (the pipeline's two-run
+    reproducibility check found it: /work/wt12 vs /work/main)."""
+    import omnidrive.export.onnx_export as onnx_export
+    spec = InputSpec.make(*TINY_INPUT, layout="nchw", normalisation="unit")
+    onx = export(TinyCNN(seed=3), spec, tmp_path / "tiny.onnx")
+    raw = (tmp_path / "tiny.onnx").read_bytes()
+    for folder in (Path(onnx_export.__file__).resolve().parents[2], Path(torch.__file__).resolve().parent):
+        assert str(folder).encode() not in raw, f"{folder} is in the exported bytes"
+    keys = [p.key for n in onx.graph.node for p in n.metadata_props]
+    assert onnx_export.STACK_TRACE_KEY not in keys
+    # what made each node, without paths, stays (dynamo exporter)
+    assert "pkg.torch.onnx.name_scopes" in keys, sorted(set(keys))
+
+
+def test_strip_stack_traces_counts_and_keeps_other_node_metadata():
+    from omnidrive.export.onnx_export import STACK_TRACE_KEY, strip_stack_traces
+    node = onnx.helper.make_node("Relu", ["x"], ["y"])
+    for k, v in [("a", "1"), (STACK_TRACE_KEY, 'File "/x.py", line 3'), ("b", "2")]:
+        p = node.metadata_props.add()
+        p.key, p.value = k, v
+    graph = onnx.helper.make_graph([node], "g", [onnx.helper.make_tensor_value_info("x", 1, [1])],
+                                   [onnx.helper.make_tensor_value_info("y", 1, [1])])
+    model = onnx.helper.make_model(graph)
+    assert strip_stack_traces(model) == 1
+    assert [(p.key, p.value) for p in model.graph.node[0].metadata_props] == [("a", "1"), ("b", "2")]
+    assert strip_stack_traces(model) == 0
+
+
 def test_rlsrl_layout_puts_the_transpose_first(tmp_path):
     spec = InputSpec.make(64, 64, layout="rlsrl", normalisation="imagenet")
     model = custom_cnn(64, seed=5)

@@ -89,9 +89,38 @@ def export(student: nn.Module, spec: InputSpec, out: Path, *, dynamo: bool = Tru
         p = model.metadata_props.add()
         p.key, p.value = k, v
     model.producer_name = "omnidrive.export"
+    strip_stack_traces(model)
     onnx.checker.check_model(model, full_check=True)
     onnx.save(model, str(out))
     return model
+
+
+#: Per-node metadata key under which torch's exporter records the Python stack that made the
+#: node: absolute source paths (the checkout, the venv's site-packages) and line numbers.
+STACK_TRACE_KEY = "pkg.torch.onnx.stack_trace"
+
+
+def strip_stack_traces(model: onnx.ModelProto) -> int:
+    """Removes the exporter's per-node stack traces; returns how many were removed.
+
+    They name the folder the package was imported from, so the same student exported from
+    two checkouts (or two virtual environments) gave different bytes, and the pipeline's
+    two-run reproducibility depended on where it ran. The other per-node keys (class
+    hierarchy, name scopes, fx node) say which module made a node without naming a path,
+    and stay.
+    """
+    removed = 0
+    for body in [model.graph, *model.functions]:  # both hold nodes; our ops have no subgraphs
+        for node in body.node:
+            kept = [(p.key, p.value) for p in node.metadata_props if p.key != STACK_TRACE_KEY]
+            if len(kept) == len(node.metadata_props):
+                continue
+            removed += len(node.metadata_props) - len(kept)
+            del node.metadata_props[:]
+            for k, v in kept:
+                q = node.metadata_props.add()
+                q.key, q.value = k, v
+    return removed
 
 
 def _fold_constants(model) -> None:
