@@ -112,14 +112,11 @@ def strip_stack_traces(model: onnx.ModelProto) -> int:
     removed = 0
     for body in [model.graph, *model.functions]:  # both hold nodes; our ops have no subgraphs
         for node in body.node:
-            kept = [(p.key, p.value) for p in node.metadata_props if p.key != STACK_TRACE_KEY]
-            if len(kept) == len(node.metadata_props):
-                continue
-            removed += len(node.metadata_props) - len(kept)
-            del node.metadata_props[:]
-            for k, v in kept:
-                q = node.metadata_props.add()
-                q.key, q.value = k, v
+            props = node.metadata_props
+            for i in reversed(range(len(props))):
+                if props[i].key == STACK_TRACE_KEY:
+                    del props[i]
+                    removed += 1
     return removed
 
 
