@@ -8,6 +8,7 @@
 //! omnidrive sim dataset --task TR --episodes 50 --out data/tr_rl --teacher onnx:tr_teacher.onnx
 //! omnidrive sim merge --out data/merged data/tr_oracle data/tc_oracle data/te_oracle
 //! omnidrive sim dataset --task TE --episodes 30 --size 64 --assets ../shared/discorl --randomize --out data/te_dr
+//! omnidrive sim dataset --task TE --episodes 20 --size 64 --mode driven --driver models/student.odm --out data/te_dagger
 //! omnidrive sim frames --out docs/sim [--assets ../shared/discorl]   # + randomised and perturbed sheets
 //! omnidrive sim robot --can vcan0                                  # virtual ODrives in real time
 //! ```
@@ -15,7 +16,7 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use clap::{Args, Subcommand};
-use omnidrive_sim::dataset::{DatasetConfig, SamplingMode, merge_datasets, write_dataset_with};
+use omnidrive_sim::dataset::{DatasetConfig, SamplingMode, merge_datasets, write_dataset_driven, write_dataset_with};
 use omnidrive_sim::episode::scene_of;
 use omnidrive_sim::plot::{contact_sheet, frame_strip_png, trajectory_png};
 use omnidrive_sim::perturb::{Perturbation, PerturbationKind};
@@ -27,7 +28,7 @@ use omnidrive_sim::runner::run_episode;
 use omnidrive_sim::teacher::{self, Selection};
 use omnidrive_sim::{Action, Env, EnvConfig, Look, RenderConfig, Renderer, Task};
 
-use crate::cmd_pipeline::TeacherSpec;
+use crate::cmd_pipeline::{Choice, RuntimePolicy, TeacherSpec};
 
 /// `omnidrive sim` arguments.
 #[derive(Args, Debug)]
@@ -98,9 +99,13 @@ struct DatasetArgs {
     #[arg(long, default_value_t = 10)]
     episodes: u32,
     /// Sampling: on-policy (the teacher acts), walker (grid walker acts, the teacher labels),
-    /// random.
+    /// random, driven (the --driver model acts on the frames, the teacher labels: DAgger).
     #[arg(long, default_value = "on-policy")]
     mode: String,
+    /// With --mode driven: the model blob (.odm, e.g. a student) that drives, greedy on its
+    /// logits. Its input size must equal --size.
+    #[arg(long)]
+    driver: Option<PathBuf>,
     /// Teacher that labels (and on-policy drives): oracle (the task's), random, walker, or
     /// onnx:PATH (an ONNX policy on the ground-truth state; onnx-logits:/onnx-probs: say
     /// what it outputs). Recorded as `teacher` in dataset_config.json.
@@ -249,9 +254,24 @@ fn dataset(a: &DatasetArgs) -> anyhow::Result<()> {
         ..DatasetConfig::new(a.out.clone(), task, a.episodes, a.common.seed)
     };
     let bar = Progress::new(format!("{task} {} {}", a.mode, teacher.name()));
-    let s = write_dataset_with(&cfg, &look, teacher.as_mut(), &mut |done, total| {
-        bar.update(done, total)
-    })?;
+    let mut progress = |done, total| bar.update(done, total);
+    let s = match (&a.driver, mode) {
+        (Some(path), SamplingMode::Driven) => {
+            let mut driver = RuntimePolicy::load(path, Choice::Argmax, a.common.seed)?;
+            anyhow::ensure!(
+                driver.input_hw() == (a.common.size, a.common.size),
+                "--driver {} takes {:?} (height, width) frames but --size is {}; pass --size {}",
+                path.display(),
+                driver.input_hw(),
+                a.common.size,
+                driver.input_hw().1
+            );
+            write_dataset_driven(&cfg, &look, teacher.as_mut(), &mut driver, &mut progress)?
+        }
+        (None, SamplingMode::Driven) => anyhow::bail!("--mode driven needs --driver MODEL.odm (the policy that drives)"),
+        (Some(_), _) => anyhow::bail!("--driver only applies to --mode driven (got --mode {})", a.mode),
+        (None, _) => write_dataset_with(&cfg, &look, teacher.as_mut(), &mut progress)?,
+    };
     bar.finish();
     println!(
         "{}: {} episodes, {} rows, mean episode reward {:.1}",

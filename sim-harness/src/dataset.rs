@@ -17,7 +17,10 @@
 //! frames after steps 1..T−1; the frame after the last step is not kept) and T actions.
 //! Sampling modes: on-policy (the teacher acts), grid walker (the walker acts, the
 //! teacher's action and probabilities are recorded, robot starts at (−0.65, 0.65)),
-//! random (uniform random actions, recorded with uniform probabilities).
+//! random (uniform random actions, recorded with uniform probabilities), driven (an image
+//! policy — typically the student being trained — drives on the frames it would see, the
+//! teacher's action and probabilities are recorded: one round of DAgger, which shows the
+//! student the states its own mistakes lead to; [`write_dataset_driven`]).
 //!
 //! `object_positions` is omnidrive's addition (robotics-rl-srl's loaders ignore unknown
 //! keys): the task object at each observation (TR target, TC centre, TE chaser). The saver
@@ -37,6 +40,7 @@ use crate::arena::{Action, Point2};
 use crate::env::{Env, EnvConfig};
 use crate::episode::scene_of;
 use crate::error::{SimError, SimResult};
+use crate::eval::EvalPolicy;
 use crate::npy_text::UnicodeArray;
 use crate::render::{Frame, Look, RenderConfig, Renderer};
 use crate::randomize::Randomization;
@@ -53,6 +57,9 @@ pub enum SamplingMode {
     GridWalker,
     /// Uniform random actions.
     Random,
+    /// An image policy (the driver, e.g. the student) drives; the teacher's choice is
+    /// recorded (DAgger). Needs [`write_dataset_driven`].
+    Driven,
 }
 
 impl std::str::FromStr for SamplingMode {
@@ -62,6 +69,7 @@ impl std::str::FromStr for SamplingMode {
             "on-policy" | "onpolicy" | "oracle" => Ok(SamplingMode::OnPolicy),
             "walker" | "grid-walker" => Ok(SamplingMode::GridWalker),
             "random" => Ok(SamplingMode::Random),
+            "driven" | "dagger" => Ok(SamplingMode::Driven),
             other => Err(SimError::UnknownPolicy(other.to_string())),
         }
     }
@@ -73,6 +81,7 @@ impl SamplingMode {
             SamplingMode::OnPolicy => "on-policy",
             SamplingMode::GridWalker => "walker",
             SamplingMode::Random => "random",
+            SamplingMode::Driven => "driven",
         }
     }
 }
@@ -239,7 +248,44 @@ pub fn write_dataset_with(
     teacher: &mut dyn Teacher,
     progress: &mut dyn FnMut(u64, u64),
 ) -> SimResult<DatasetSummary> {
+    record(cfg, look, teacher, None, progress)
+}
+
+/// Records a dataset in [`SamplingMode::Driven`]: `driver` chooses every action from the
+/// frame it is shown (the dataset's frame after domain randomisation, before JPEG — what a
+/// policy sees in `omnidrive eval`), `teacher` labels each state with its greedy action and
+/// probabilities. `cfg.mode` must be `Driven`; the driver's name goes to
+/// `dataset_config.json` (`driver`).
+pub fn write_dataset_driven(
+    cfg: &DatasetConfig,
+    look: &Look,
+    teacher: &mut dyn Teacher,
+    driver: &mut dyn EvalPolicy,
+    progress: &mut dyn FnMut(u64, u64),
+) -> SimResult<DatasetSummary> {
+    record(cfg, look, teacher, Some(driver), progress)
+}
+
+fn record(
+    cfg: &DatasetConfig,
+    look: &Look,
+    teacher: &mut dyn Teacher,
+    mut driver: Option<&mut dyn EvalPolicy>,
+    progress: &mut dyn FnMut(u64, u64),
+) -> SimResult<DatasetSummary> {
     cfg.validate()?;
+    if (cfg.mode == SamplingMode::Driven) != driver.is_some() {
+        return Err(SimError::Dataset {
+            path: cfg.dir.clone(),
+            reason: if driver.is_some() {
+                format!("a driver policy was given but the sampling mode is {}; use mode driven", cfg.mode.name())
+            } else {
+                "sampling mode driven needs a driver policy (write_dataset_driven; \
+                 `omnidrive sim dataset --mode driven --driver MODEL.odm`)"
+                    .to_string()
+            },
+        });
+    }
     prepare_dir(&cfg.dir)?;
     let name = dataset_name(&cfg.dir);
     // renderers[0]: the dataset's look; renderers[1]: the procedural look that domain
@@ -269,6 +315,9 @@ pub fn write_dataset_with(
         if cfg.mode == SamplingMode::GridWalker {
             let object = env.world().object;
             env = Env::with_positions(env_cfg, seed, WALKER_START, object)?;
+        }
+        if let Some(d) = driver.as_deref_mut() {
+            d.reset();
         }
         let mut rng = SimRng::from_seed(seed).fork(0xDA7A);
         let mut render_rng = SimRng::from_seed(seed).fork(0xF4A3);
@@ -341,6 +390,17 @@ pub fn write_dataset_with(
                     let p = random.probabilities(&env);
                     (p, select(&p, Selection::Sample, &mut rng))
                 }
+                SamplingMode::Driven => {
+                    let p = teacher.probabilities(&env);
+                    let Some(d) = driver.as_deref_mut() else {
+                        unreachable!("checked at the top: mode Driven comes with a driver")
+                    };
+                    let a = d.act(&frame, &env).map_err(|why| SimError::Dataset {
+                        path: cfg.dir.clone(),
+                        reason: format!("driver `{}` at episode {ep}, step {step}: {why}", d.name()),
+                    })?;
+                    (p, a)
+                }
             };
             check_probabilities(&probs).map_err(|why| SimError::Dataset {
                 path: cfg.dir.clone(),
@@ -349,7 +409,7 @@ pub fn write_dataset_with(
                     teacher.name()
                 ),
             })?;
-            let recorded: Action = if cfg.mode == SamplingMode::GridWalker {
+            let recorded: Action = if matches!(cfg.mode, SamplingMode::GridWalker | SamplingMode::Driven) {
                 select(&probs, Selection::Greedy, &mut rng)
             } else {
                 act
@@ -388,7 +448,7 @@ pub fn write_dataset_with(
         SamplingMode::Random => random.name(),
         _ => teacher.name(),
     };
-    write_config(cfg, &name, &labeller)?;
+    write_config(cfg, &name, &labeller, driver.map(|d| d.name()))?;
     Ok(DatasetSummary {
         dir: cfg.dir.clone(),
         rows: cols.actions.len(),
@@ -467,8 +527,8 @@ fn write_json(path: &Path, v: &serde_json::Value) -> SimResult<()> {
     fs::write(path, s).map_err(|e| SimError::io(path, e))
 }
 
-fn write_config(cfg: &DatasetConfig, name: &str, teacher: &str) -> SimResult<()> {
-    let conf = json!({
+fn write_config(cfg: &DatasetConfig, name: &str, teacher: &str, driver: Option<String>) -> SimResult<()> {
+    let mut conf = json!({
         "relative_pos": false,
         "max_dist": "0",
         "name": name,
@@ -483,6 +543,9 @@ fn write_config(cfg: &DatasetConfig, name: &str, teacher: &str) -> SimResult<()>
         "episode_seeds": [cfg.seed, cfg.seed + u64::from(cfg.episodes) - 1],
         "generator": concat!("omnidrive-sim ", env!("CARGO_PKG_VERSION")),
     });
+    if let Some(d) = driver {
+        conf["driver"] = d.into();
+    }
     write_json(&cfg.dir.join("dataset_config.json"), &conf)?;
     let globals = json!({
         "MAX_STEPS": 250, "STEP_DISTANCE": 0.1, "STEP_DISTANCE_TARGET": 0.05,
@@ -505,7 +568,9 @@ fn read_npz(path: &Path) -> SimResult<NpzReader<fs::File>> {
 
 /// Concatenates task datasets into `out` (robotics-rl-srl's `dataset_merger.py`):
 /// episodes keep their order, record folders are renumbered and copied, `images_path`
-/// is rewritten to the new name, and `dataset_config.json` lists the sources.
+/// is rewritten to the new name, `dataset_config.json` lists the sources, and the first
+/// source's `env_globals.json` is copied as the merger does (without it, merging the merged
+/// folder again — DisCoRL's way of joining three tasks — fails in robotics-rl-srl).
 pub fn merge_datasets(sources: &[PathBuf], out: &Path) -> SimResult<DatasetSummary> {
     if sources.len() < 2 {
         return Err(SimError::range(
@@ -513,6 +578,15 @@ pub fn merge_datasets(sources: &[PathBuf], out: &Path) -> SimResult<DatasetSumma
             sources.len(),
             "at least 2 datasets",
         ));
+    }
+    let globals = sources[0].join("env_globals.json");
+    if !globals.is_file() {
+        return Err(SimError::Dataset {
+            path: sources[0].clone(),
+            reason: "no env_globals.json; a merged dataset takes the first source's \
+                     (re-record the source with `omnidrive sim dataset`, or copy one in)"
+                .into(),
+        });
     }
     prepare_dir(out)?;
     let name = dataset_name(out);
@@ -639,6 +713,8 @@ pub fn merge_datasets(sources: &[PathBuf], out: &Path) -> SimResult<DatasetSumma
         &out.join("dataset_config.json"),
         &json!({ "relative_pos": false, "max_dist": "0", "name": name, "merged_from": src_info }),
     )?;
+    let dst = out.join("env_globals.json");
+    fs::copy(&globals, &dst).map_err(|e| SimError::io(&dst, e))?;
     let episodes = c.targets.len();
     let mean = c.rewards.iter().sum::<f64>() / episodes.max(1) as f64;
     Ok(DatasetSummary {
@@ -715,6 +791,74 @@ mod tests {
             actions.iter().all(|&a| a == 0),
             "greedy on [0.7, 0.1, 0.1, 0.1] is always +x"
         );
+        let _ = fs::remove_dir_all(&dir);
+    }
+
+    /// An image policy that always drives −x and counts the frames and resets it saw.
+    struct Backwards {
+        frames: usize,
+        resets: usize,
+        fail_at: Option<usize>,
+    }
+
+    impl EvalPolicy for Backwards {
+        fn name(&self) -> String {
+            "backwards-test".into()
+        }
+        fn act(&mut self, frame: &Frame, _env: &Env) -> Result<Action, String> {
+            assert_eq!((frame.width, frame.height), (16, 16), "the driver sees the dataset's frames");
+            self.frames += 1;
+            if Some(self.frames) == self.fail_at {
+                return Err("input has the wrong size".into());
+            }
+            Ok(Action::Backward)
+        }
+        fn reset(&mut self) {
+            self.resets += 1;
+        }
+    }
+
+    #[test]
+    fn driven_mode_follows_the_driver_and_records_the_teachers_labels() {
+        let dir = std::env::temp_dir().join(format!("omnidrive-ds-driven-{}", std::process::id()));
+        let _ = fs::remove_dir_all(&dir);
+        let c = DatasetConfig { mode: SamplingMode::Driven, episodes: 2, ..cfg(&dir, Task::Reach) };
+        let mut driver = Backwards { frames: 0, resets: 0, fail_at: None };
+        let s = write_dataset_driven(&c, &Look::procedural(), &mut Fixed { broken: false }, &mut driver, &mut |_, _| {})
+            .expect("dataset");
+        assert_eq!(driver.resets, 2, "reset once per episode");
+        assert_eq!(driver.frames, s.rows, "one decision per recorded observation");
+        let pre = read_npz(&dir.join("preprocessed_data.npz"));
+        let actions: Array1<i64> = pre.expect("npz").by_name("actions.npy").expect("actions");
+        assert!(actions.iter().all(|&a| a == 0), "the teacher's greedy label (+x) is recorded, not the driver's −x");
+        let mut g = read_npz(&dir.join("ground_truth.npz")).expect("npz");
+        let states: Array2<f64> = g.by_name("ground_truth_states.npy").expect("states");
+        // the driver's −x moves the robot 0.1 m per step to the wall at −0.85 (the teacher's
+        // +x would keep it right of its start, x ≥ −0.7)
+        let min_x = states.column(0).iter().copied().fold(f64::INFINITY, f64::min);
+        assert!(min_x < -0.75, "min x {min_x}: the driver drives");
+        let conf: serde_json::Value = serde_json::from_str(&fs::read_to_string(dir.join("dataset_config.json")).expect("config"))
+            .expect("json");
+        assert_eq!((conf["policy"].as_str(), conf["teacher"].as_str(), conf["driver"].as_str()), (Some("driven"), Some("fixed-test"), Some("backwards-test")));
+        let _ = fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn driven_mode_errors_are_typed_and_name_the_driver() {
+        let dir = std::env::temp_dir().join(format!("omnidrive-ds-driven-err-{}", std::process::id()));
+        let _ = fs::remove_dir_all(&dir);
+        let driven = DatasetConfig { mode: SamplingMode::Driven, ..cfg(&dir, Task::Reach) };
+        let e = write_dataset_with(&driven, &Look::procedural(), &mut Fixed { broken: false }, &mut |_, _| {})
+            .expect_err("driven without a driver");
+        assert!(e.to_string().contains("needs a driver"), "{e}");
+        let mut driver = Backwards { frames: 0, resets: 0, fail_at: None };
+        let e = write_dataset_driven(&cfg(&dir, Task::Reach), &Look::procedural(), &mut Fixed { broken: false }, &mut driver, &mut |_, _| {})
+            .expect_err("a driver with mode on-policy");
+        assert!(e.to_string().contains("use mode driven"), "{e}");
+        let mut driver = Backwards { frames: 0, resets: 0, fail_at: Some(3) };
+        let e = write_dataset_driven(&driven, &Look::procedural(), &mut Fixed { broken: false }, &mut driver, &mut |_, _| {})
+            .expect_err("a failing driver");
+        assert!(e.to_string().contains("backwards-test") && e.to_string().contains("step 2") && e.to_string().contains("wrong size"), "{e}");
         let _ = fs::remove_dir_all(&dir);
     }
 

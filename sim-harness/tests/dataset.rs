@@ -87,6 +87,16 @@ fn writes_robotics_rl_srl_layout_and_merges() {
         serde_json::from_str(&std::fs::read_to_string(m.join("dataset_config.json")).unwrap())
             .unwrap();
     assert_eq!(cfg["merged_from"].as_array().unwrap().len(), 2);
+    // the first source's env_globals.json, as robotics-rl-srl's merger copies it ...
+    assert_eq!(
+        std::fs::read(m.join("env_globals.json")).unwrap(),
+        std::fs::read(a.join("env_globals.json")).unwrap()
+    );
+    // ... so the merged folder can be merged again (DisCoRL joins three tasks this way)
+    let m2 = base.join("merged2");
+    let sm2 = merge_datasets(&[m.clone(), b.clone()], &m2).unwrap();
+    assert_eq!((sm2.rows, sm2.episodes), (1004 + 502, 6));
+    assert!(m2.join("env_globals.json").is_file());
 
     if keep.is_none() {
         std::fs::remove_dir_all(&base).ok();
