@@ -215,3 +215,19 @@ def test_axis_state_names_match_official(ours, official):
             a = ours.get_message_by_name(f"Axis{node}_{msg}").get_signal_by_name(sig).choices
             b = official.get_message_by_name(f"Axis{node}_{msg}").get_signal_by_name(sig).choices
             assert {k: str(v) for k, v in a.items()} == {k: str(v) for k, v in b.items()}
+
+
+def test_every_comment_appears_once_and_every_firmware_message_has_one(ours):
+    """One CM_ per message or signal: a second one is silently dropped by cantools and
+    can disagree with the first (the text a reader sees depends on the tool)."""
+    keys = []
+    for line in OMNIDRIVE_DBC.read_text().splitlines():
+        m = re.match(r'CM_ (BO_ (\d+)|SG_ (\d+) (\w+))', line)
+        if m:
+            keys.append(m.group(1))
+        elif line.startswith("CM_ "):
+            keys.append("network")
+    dupes = sorted({k for k in keys if keys.count(k) > 1})
+    assert not dupes, f"CM_ entries written more than once: {dupes}"
+    undocumented = [m.name for m in ours.messages if m.frame_id >= 0x100 and not m.comment]
+    assert not undocumented, f"firmware messages without a CM_ comment: {undocumented}"
