@@ -10,6 +10,45 @@ use common::{CAM, Rig, colour_model, solid};
 #[global_allocator]
 static GLOBAL: Counting = Counting;
 
+/// The counter counts: without this, a broken counter would make every "0 allocations"
+/// below pass.
+#[test]
+fn the_counter_sees_an_allocation() {
+    let (allocs, bytes, v) = counted(|| vec![0u8; 8]);
+    assert!(allocs >= 1 && bytes >= 8, "counted {allocs} allocations, {bytes} bytes for vec![0u8; 8]");
+    drop(v);
+    let (allocs, _, ()) = counted(|| ());
+    assert_eq!(allocs, 0);
+}
+
+/// The same loop with the bundled student (models/student.odm: its conv, pool and dense
+/// layers, per-frame normalisation, the 64×48 → 64×64 resize), not only the tiny colour
+/// model.
+#[test]
+fn zero_allocations_per_control_tick_with_the_bundled_student() {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../models/student.odm");
+    let blob = std::fs::read(path).unwrap_or_else(|e| panic!("{path}: {e} (the bundled student is in git)"));
+    let frames: Vec<Vec<u8>> = [[200, 60, 40], [40, 160, 60], [30, 40, 200], [220, 210, 90]]
+        .iter()
+        .map(|&c| solid(CAM.0 as usize, CAM.1 as usize, c))
+        .collect();
+    let mut rig = Rig::new(&blob, "step");
+    rig.arm();
+    for i in 0..20 {
+        rig.step((i % 5 == 0).then_some(&frames[0][..]));
+    }
+    const N: u32 = 400;
+    let mut decisions = 0;
+    let (allocs, _, ()) = counted(|| {
+        for i in 0..N {
+            let frame = &frames[(i / 40) as usize % frames.len()][..];
+            decisions += rig.step((i % 5 == 0).then_some(frame)).decision.is_some() as u32;
+        }
+    });
+    assert_eq!(decisions, N / 5, "every frame ran the student");
+    assert_eq!(allocs, 0, "{allocs} heap allocations in {N} ticks with the bundled student");
+}
+
 #[test]
 fn zero_allocations_per_control_tick() {
     let blob = colour_model();
