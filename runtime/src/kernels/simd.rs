@@ -6,29 +6,50 @@
 //! target (SSE2 on x86_64) and any other architecture.
 
 /// One vector register's worth of `f32` lanes.
+///
+/// Every operation is `unsafe`: the x86 implementations execute AVX2/FMA or AVX-512
+/// instructions, which fault (SIGILL) on a CPU without them. The only callers are the
+/// generic kernels, reached through `kernels::conv2d`'s dispatch on the detected
+/// `kernels::isa::Isa`, so that dispatch is where the CPU check lives.
+///
+/// # Safety (all methods)
+/// The CPU must support the implementing type's ISA (`Avx2`: avx2 + fma; `Avx512`:
+/// avx512f; `Portable`: any).
 pub(crate) trait Simd {
     /// The register type.
     type V: Copy;
     /// Lanes per register.
     const LANES: usize;
     /// All lanes zero.
-    fn zero() -> Self::V;
+    ///
+    /// # Safety
+    /// See the trait: the CPU supports this ISA.
+    unsafe fn zero() -> Self::V;
     /// All lanes `x`.
-    fn splat(x: f32) -> Self::V;
+    ///
+    /// # Safety
+    /// See the trait: the CPU supports this ISA.
+    unsafe fn splat(x: f32) -> Self::V;
     /// Unaligned load of `LANES` values.
     ///
     /// # Safety
-    /// `p .. p + LANES` must be readable.
+    /// `p .. p + LANES` must be readable, and the CPU supports this ISA.
     unsafe fn load(p: *const f32) -> Self::V;
     /// Unaligned store of `LANES` values.
     ///
     /// # Safety
-    /// `p .. p + LANES` must be writable.
+    /// `p .. p + LANES` must be writable, and the CPU supports this ISA.
     unsafe fn store(p: *mut f32, v: Self::V);
     /// `a * b + c` (fused where the ISA has FMA).
-    fn fma(a: Self::V, b: Self::V, c: Self::V) -> Self::V;
+    ///
+    /// # Safety
+    /// See the trait: the CPU supports this ISA.
+    unsafe fn fma(a: Self::V, b: Self::V, c: Self::V) -> Self::V;
     /// Lane-wise maximum (`a > b ? a : b`).
-    fn max(a: Self::V, b: Self::V) -> Self::V;
+    ///
+    /// # Safety
+    /// See the trait: the CPU supports this ISA.
+    unsafe fn max(a: Self::V, b: Self::V) -> Self::V;
 }
 
 /// Baseline: 8-lane arrays, multiply then add (no FMA assumption), auto-vectorised.
@@ -38,11 +59,11 @@ impl Simd for Portable {
     type V = [f32; 8];
     const LANES: usize = 8;
     #[inline(always)]
-    fn zero() -> Self::V {
+    unsafe fn zero() -> Self::V {
         [0.0; 8]
     }
     #[inline(always)]
-    fn splat(x: f32) -> Self::V {
+    unsafe fn splat(x: f32) -> Self::V {
         [x; 8]
     }
     #[inline(always)]
@@ -56,7 +77,7 @@ impl Simd for Portable {
         unsafe { core::ptr::write_unaligned(p.cast::<[f32; 8]>(), v) }
     }
     #[inline(always)]
-    fn fma(a: Self::V, b: Self::V, c: Self::V) -> Self::V {
+    unsafe fn fma(a: Self::V, b: Self::V, c: Self::V) -> Self::V {
         let mut r = c;
         for i in 0..8 {
             r[i] += a[i] * b[i];
@@ -64,7 +85,7 @@ impl Simd for Portable {
         r
     }
     #[inline(always)]
-    fn max(a: Self::V, b: Self::V) -> Self::V {
+    unsafe fn max(a: Self::V, b: Self::V) -> Self::V {
         let mut r = a;
         for i in 0..8 {
             r[i] = if a[i] > b[i] { a[i] } else { b[i] };
@@ -91,11 +112,11 @@ mod x86 {
         type V = __m256;
         const LANES: usize = 8;
         #[inline(always)]
-        fn zero() -> __m256 {
+        unsafe fn zero() -> __m256 {
             unsafe { _mm256_setzero_ps() }
         }
         #[inline(always)]
-        fn splat(x: f32) -> __m256 {
+        unsafe fn splat(x: f32) -> __m256 {
             unsafe { _mm256_set1_ps(x) }
         }
         #[inline(always)]
@@ -107,11 +128,11 @@ mod x86 {
             unsafe { _mm256_storeu_ps(p, v) }
         }
         #[inline(always)]
-        fn fma(a: __m256, b: __m256, c: __m256) -> __m256 {
+        unsafe fn fma(a: __m256, b: __m256, c: __m256) -> __m256 {
             unsafe { _mm256_fmadd_ps(a, b, c) }
         }
         #[inline(always)]
-        fn max(a: __m256, b: __m256) -> __m256 {
+        unsafe fn max(a: __m256, b: __m256) -> __m256 {
             unsafe { _mm256_max_ps(a, b) }
         }
     }
@@ -123,11 +144,11 @@ mod x86 {
         type V = __m512;
         const LANES: usize = 16;
         #[inline(always)]
-        fn zero() -> __m512 {
+        unsafe fn zero() -> __m512 {
             unsafe { _mm512_setzero_ps() }
         }
         #[inline(always)]
-        fn splat(x: f32) -> __m512 {
+        unsafe fn splat(x: f32) -> __m512 {
             unsafe { _mm512_set1_ps(x) }
         }
         #[inline(always)]
@@ -139,11 +160,11 @@ mod x86 {
             unsafe { _mm512_storeu_ps(p, v) }
         }
         #[inline(always)]
-        fn fma(a: __m512, b: __m512, c: __m512) -> __m512 {
+        unsafe fn fma(a: __m512, b: __m512, c: __m512) -> __m512 {
             unsafe { _mm512_fmadd_ps(a, b, c) }
         }
         #[inline(always)]
-        fn max(a: __m512, b: __m512) -> __m512 {
+        unsafe fn max(a: __m512, b: __m512) -> __m512 {
             unsafe { _mm512_max_ps(a, b) }
         }
     }
