@@ -33,9 +33,16 @@ fn discorl() -> Option<PathBuf> {
     if d.join("distillation_model.pkl").exists() && d.join("reference_io.npz").exists() {
         Some(d)
     } else {
-        println!("SKIP: DisCoRL reference artifacts not found at {} (shared/discorl absent)", d.display());
+        cannot_run(&format!("the DisCoRL reference artifacts are not at {} (../shared/discorl, or set OMNIDRIVE_DISCORL)", d.display()));
         None
     }
+}
+
+/// A check that cannot run on this machine: a failure under `CI=true` (`.ci/run` sets it;
+/// CI has every input), otherwise a NOT RUN line on stderr (`--nocapture` shows it).
+fn cannot_run(why: &str) {
+    assert!(std::env::var("CI").as_deref() != Ok("true"), "CI=true but the check cannot run: {why}");
+    eprintln!("NOT RUN: {why}");
 }
 
 fn python() -> PathBuf {
@@ -144,7 +151,7 @@ fn verify_file_agrees_on_every_engine_pair() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     let python = root.join(".venv/bin/python");
     if !python.exists() {
-        println!("SKIP: {} missing (scripts/setup-python installs onnxruntime)", python.display());
+        cannot_run(&format!("{} missing (scripts/setup-python installs onnxruntime)", python.display()));
         return;
     }
     let p = std::env::temp_dir().join(format!("omnidrive-verify-tiny-{}.onnx", std::process::id()));

@@ -16,7 +16,7 @@ for l in sys.stdin:
 [ -x "$exe" ] || { echo "65-firmware-vcan: FAIL: test binary not built"; exit 1; }
 out=$(mktemp)
 trap 'rm -f "$out"' EXIT
-tests/vm/run-in-vm "$exe" --nocapture --test-threads=1 2>&1 | tee "$out"
+tests/vm/run-in-vm "$exe" --ignored --nocapture --test-threads=1 2>&1 | tee "$out"
 grep -q "vcan0 open: AF_CAN supported" "$out" || { echo "65-firmware-vcan: FAIL: the tests did not run on SocketCAN"; exit 1; }
 grep -q "SIGTERM -> exit 0" "$out" || { echo "65-firmware-vcan: FAIL: binary SIGTERM check did not run"; exit 1; }
 echo "65-firmware-vcan: ok"

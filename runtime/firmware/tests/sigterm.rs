@@ -85,7 +85,10 @@ fn sigterm_zeroes_idles_and_exits_0() {
 #[test]
 fn socketcan_without_af_can_is_a_clear_error() {
     if omnidrive_firmware::transport::socketcan::af_can_supported() {
-        return; // covered by the HIL suite in the VM on kernels with CAN
+        // the no-CAN error cannot be produced on a kernel with CAN (the VM suites run the
+        // binary on vcan0 there)
+        eprintln!("NOT RUN: this kernel has AF_CAN, so the missing-AF_CAN error cannot be checked");
+        return;
     }
     let d = common::tmpdir("nocan");
     let cfg = common::write_setup(&d, "vcan0", "lockstep");

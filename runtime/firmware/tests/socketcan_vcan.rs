@@ -1,7 +1,7 @@
-//! SocketCAN on a real `vcan0`: run inside `tests/vm/run-in-vm` on kernels without CAN
-//! (`tests/vm/run-in-vm cargo test -p omnidrive-firmware --test socketcan_vcan`). On a
-//! host without AF_CAN or without vcan0 the tests say so and pass without checking
-//! anything else (the HIL suite runs them in the VM).
+//! SocketCAN on a real `vcan0`. The host kernel here has no CAN, so these tests are
+//! `#[ignore]`d in a plain `cargo test` (reported as ignored, never as a silent pass) and
+//! run by `scripts/test.d/65-firmware-vcan.sh` inside the QEMU VM with `--ignored`
+//! (`tests/vm/run-in-vm TEST_BINARY --ignored`); there, no AF_CAN or no vcan0 is a failure.
 
 mod common;
 
@@ -14,20 +14,11 @@ use omnidrive_firmware::transport::{RxEvent, Transport};
 use omnidrive_wheel_control::cansimple::{self, Message, NodeId};
 use omnidrive_wheel_control::protocol::CanFrame;
 
-fn open_pair() -> Option<(SocketCanTransport, SocketCanTransport)> {
-    if !af_can_supported() {
-        eprintln!("skipped: no AF_CAN on this kernel (run inside tests/vm/run-in-vm)");
-        return None;
-    }
-    let a = match SocketCanTransport::open("vcan0", true) {
-        Ok(a) => a,
-        Err(e) => {
-            eprintln!("skipped: {e}");
-            return None;
-        }
-    };
+fn open_pair() -> (SocketCanTransport, SocketCanTransport) {
+    assert!(af_can_supported(), "no AF_CAN on this kernel: run inside tests/vm/run-in-vm (scripts/test.d/65-firmware-vcan.sh)");
+    let a = SocketCanTransport::open("vcan0", true).unwrap_or_else(|e| panic!("vcan0: {e} (tests/vm/run-in-vm brings it up)"));
     let b = SocketCanTransport::open("vcan0", false).expect("second socket on vcan0");
-    Some((a, b))
+    (a, b)
 }
 
 fn recv_frame(t: &mut SocketCanTransport, within: Duration) -> Option<CanFrame> {
@@ -41,10 +32,9 @@ fn recv_frame(t: &mut SocketCanTransport, within: Duration) -> Option<CanFrame> 
 }
 
 #[test]
+#[ignore = "needs SocketCAN vcan0: scripts/test.d/65-firmware-vcan.sh runs it in the VM"]
 fn frames_cross_vcan0_and_the_kernel_filter_drops_foreign_ids() {
-    let Some((mut fw, mut other)) = open_pair() else {
-        return;
-    };
+    let (mut fw, mut other) = open_pair();
     println!("vcan0 open: AF_CAN supported");
     // Firmware → bus: the DESIGN.md test vector.
     let f: CanFrame = cansimple::encode(
@@ -92,10 +82,9 @@ fn frames_cross_vcan0_and_the_kernel_filter_drops_foreign_ids() {
 }
 
 #[test]
+#[ignore = "needs SocketCAN vcan0: scripts/test.d/65-firmware-vcan.sh runs it in the VM"]
 fn firmware_binary_on_vcan0_reports_and_stops_on_sigterm() {
-    let Some((_unused, mut bus)) = open_pair() else {
-        return;
-    };
+    let (_unused, mut bus) = open_pair();
     let d = common::tmpdir("vcan-bin");
     let cfg = common::write_setup(&d, "vcan0", "monotonic");
     let mut child = Command::new(env!("CARGO_BIN_EXE_omnidrive-firmware"))
