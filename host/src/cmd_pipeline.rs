@@ -9,6 +9,7 @@
 //! omnidrive pipeline --quick                # CI: tiny datasets, 1 epoch, sanity checks
 //! omnidrive pipeline --out out/pipeline     # full: the bundled student
 //! omnidrive pipeline --teacher TR=onnx:tr.onnx,TE=onnx:te.onnx   # plug in RL teachers
+//! omnidrive pipeline --dagger-tasks TE --dagger-episodes 30 …     # + one DAgger round
 //! ```
 //!
 //! The pipeline is DisCoRL's continual sequence: tasks arrive one at a time (TR, TC, TE);
@@ -18,8 +19,13 @@
 //! student and the teacher are evaluated on every task with the blob running in the
 //! omnidrive runtime inside the simulator: the forgetting matrix.
 //!
+//! With `--dagger-episodes N`, one DAgger round follows the last stage ([`dagger`]): the
+//! final student drives N episodes of each `--dagger-tasks` task, its teacher labels them,
+//! and the student is fine-tuned on everything; that refined student is the final one.
+//!
 //! Each task's teacher is its oracle unless `--teacher TASK=SPEC` names another one, e.g.
 //! an ONNX policy on the ground-truth state (`teacher_onnx`, layout in `ground_truth`).
+mod dagger;
 pub mod ground_truth;
 mod policy;
 mod report;
@@ -324,6 +330,18 @@ pub struct PipelineArgs {
     /// Tasks that get the extra grid-walker episodes (with --walker-episodes).
     #[arg(long, value_delimiter = ',', default_value = "TR")]
     pub walker_tasks: Vec<Task>,
+    /// One DAgger round after the last stage: for each of --dagger-tasks, the final
+    /// student drives this many episodes (same look and randomisation as the datasets),
+    /// the task's teacher labels every state, and the student is fine-tuned from its own
+    /// weights on every dataset plus these into OUT/dagger, the final student. 0: no round.
+    #[arg(long, default_value_t = 0)]
+    pub dagger_episodes: u32,
+    /// Tasks that get a student-driven DAgger dataset (with --dagger-episodes).
+    #[arg(long, value_delimiter = ',', default_value = "TE")]
+    pub dagger_tasks: Vec<Task>,
+    /// Fine-tuning epochs of the DAgger round.
+    #[arg(long, default_value_t = 1)]
+    pub dagger_epochs: u32,
     /// Domain randomisation of every dataset's frames (Randomization::STANDARD: with
     /// --assets, a share of procedural-look episodes; luminosity, exposure, white balance,
     /// camera pose, blur, sensor noise, JPEG, distractors). Draws: randomization.json.
@@ -400,6 +418,53 @@ fn dataset_bar(total: u64, label: &str) -> ProgressBar {
     );
     pb.set_prefix(label.to_string());
     pb
+}
+
+/// `python -m omnidrive.distill train` distilling `datasets` into `stage` (from `init`'s
+/// weights when given).
+#[allow(clippy::too_many_arguments)]
+fn distill_command(
+    py: &Path,
+    stage: &Path,
+    datasets: &[PathBuf],
+    size: u32,
+    epochs: u32,
+    seed: u64,
+    loss: &str,
+    norm: &str,
+    init: Option<&Path>,
+) -> Command {
+    let mut c = Command::new(py);
+    c.args(["-m", "omnidrive.distill", "train", "--out"])
+        .arg(stage)
+        .arg("--data")
+        .args(datasets);
+    c.args([
+        "--size",
+        &size.to_string(),
+        "--epochs",
+        &epochs.to_string(),
+        "--seed",
+        &seed.to_string(),
+        "--loss",
+        loss,
+        "--norm",
+        norm,
+    ]);
+    if let Some(p) = init {
+        c.arg("--init").arg(p);
+    }
+    c
+}
+
+/// `omnidrive compile STAGE/student.onnx -o STAGE/student.odm`.
+fn compile_stage(omnidrive: &Path, stage: &Path) -> Result<()> {
+    let mut c = Command::new(omnidrive);
+    c.arg("compile")
+        .arg(stage.join("student.onnx"))
+        .arg("-o")
+        .arg(stage.join("student.odm"));
+    run_cmd(c, "omnidrive compile")
 }
 
 /// Checks what the quick pipeline promises: files present, losses finite, blobs load,
@@ -484,7 +549,7 @@ pub fn pipeline(a: &PipelineArgs) -> Result<()> {
         std::env::current_exe().context("locating the omnidrive binary for `omnidrive compile`")?;
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     println!(
-        "pipeline: {} · {} episodes/task ({}{}) · teachers {} · {} epochs · {}x{} student · {} eval episodes · seed {} · out {}",
+        "pipeline: {} · {} episodes/task ({}{}) · teachers {} · {} epochs{} · {}x{} student · {} eval episodes · seed {} · out {}",
         if a.quick { "quick" } else { "full" },
         sz.episodes,
         a.sampling,
@@ -499,6 +564,16 @@ pub fn pipeline(a: &PipelineArgs) -> Result<()> {
         },
         teachers.describe(&tasks),
         sz.epochs,
+        if a.dagger_episodes > 0 {
+            format!(
+                " · DAgger: {} student-driven episodes for {}, {} epoch(s)",
+                a.dagger_episodes,
+                a.dagger_tasks.iter().map(|t| t.name()).collect::<Vec<_>>().join(","),
+                a.dagger_epochs
+            )
+        } else {
+            String::new()
+        },
         a.size,
         a.size,
         sz.eval_episodes,
@@ -515,6 +590,13 @@ pub fn pipeline(a: &PipelineArgs) -> Result<()> {
             let w = 7000 * (i as u64 + 1) * (a.seed + 1);
             training_seeds.push((w, w + u64::from(a.walker_episodes)));
         }
+        if a.dagger_episodes > 0 && a.dagger_tasks.contains(task) {
+            let d = dagger::episode_seed_base(i, a.seed);
+            training_seeds.push((d, d + u64::from(a.dagger_episodes)));
+        }
+    }
+    if let Some(t) = a.dagger_tasks.iter().find(|t| !tasks.contains(t)) {
+        bail!("--dagger-tasks {t}: not one of the pipeline's tasks ({})", tasks.map(|t| t.name()).join(", "));
     }
     let eval_seeds: Vec<u64> = (0..sz.eval_episodes).map(|i| episode_seed(eval_seed, i)).collect();
     if let Some(s) = eval_seeds.iter().find(|s| training_seeds.iter().any(|(lo, hi)| (*lo..*hi).contains(*s))) {
@@ -602,28 +684,12 @@ pub fn pipeline(a: &PipelineArgs) -> Result<()> {
             continue;
         }
         let t0 = Instant::now();
-        let mut c = Command::new(&py);
-        c.args(["-m", "omnidrive.distill", "train", "--out"])
-            .arg(&stage)
-            .arg("--data")
-            .args(&datasets);
         let epochs = if n == tasks.len() {
             sz.epochs
         } else {
             sz.early_epochs
         };
-        c.args([
-            "--size",
-            &a.size.to_string(),
-            "--epochs",
-            &epochs.to_string(),
-            "--seed",
-            &a.seed.to_string(),
-            "--loss",
-            &a.loss,
-            "--norm",
-            &a.norm,
-        ]);
+        let c = distill_command(&py, &stage, &datasets, a.size, epochs, a.seed, &a.loss, &a.norm, None);
         println!(
             "stage {n}/3: distilling {} into {}",
             datasets
@@ -639,30 +705,52 @@ pub fn pipeline(a: &PipelineArgs) -> Result<()> {
             t0.elapsed().as_secs_f64().into(),
         );
         // 3. compile the ONNX export into a runtime blob
-        let mut c = Command::new(&exe);
-        c.arg("compile")
-            .arg(stage.join("student.onnx"))
-            .arg("-o")
-            .arg(stage.join("student.odm"));
-        run_cmd(c, "omnidrive compile")?;
+        compile_stage(&exe, &stage)?;
         stages.push(stage);
     }
+    // 3b. one DAgger round: the final student drives, the teachers label, fine-tune
+    if a.dagger_episodes > 0 {
+        let last = stages.last().cloned().context("no stage to refine")?;
+        let d = dagger::run(&dagger::Round {
+            out: &a.out,
+            tasks: &tasks,
+            dagger_tasks: &a.dagger_tasks,
+            episodes: a.dagger_episodes,
+            epochs: a.dagger_epochs,
+            last_stage: &last,
+            datasets: &datasets,
+            teachers: &teachers,
+            look: &look,
+            randomize: a.randomize,
+            size: a.size,
+            seed: a.seed,
+            loss: &a.loss,
+            norm: &a.norm,
+            python: &py,
+            omnidrive: &exe,
+            resume: a.resume,
+        })?;
+        timings.insert("dataset_dagger_s".into(), d.dataset_s.into());
+        timings.insert("train_dagger_s".into(), d.train_s.into());
+        stages.push(d.stage);
+    }
+    let stage_label = |i: usize| -> (String, String) {
+        if i < tasks.len() {
+            let seen = tasks[..=i].iter().map(|t| t.name()).collect::<Vec<_>>().join("+");
+            (format!("student after stage {} ({seen})", i + 1), format!("student {}", i + 1))
+        } else {
+            let d = a.dagger_tasks.iter().map(|t| t.name()).collect::<Vec<_>>().join(",");
+            (format!("student after stage {} + DAgger ({d})", tasks.len()), format!("student {}+dagger", tasks.len()))
+        }
+    };
     // 4. every student and the teacher on every task, in the runtime
     let t0 = Instant::now();
     let mut m = Matrix::new(&["TR", "TC", "TE"]);
     for (i, s) in stages.iter().enumerate() {
-        let name = format!(
-            "student after stage {} ({})",
-            i + 1,
-            tasks[..=i]
-                .iter()
-                .map(|t| t.name())
-                .collect::<Vec<_>>()
-                .join("+")
-        );
+        let (name, short) = stage_label(i);
         for task in tasks {
             let mut p = RuntimePolicy::load(&s.join("student.odm"), Choice::Argmax, a.seed)?
-                .named(format!("student {}", i + 1));
+                .named(short.clone());
             let r = run_eval(&mut p, task, sz.eval_episodes, eval_seed, &look, a.size)?;
             println!(
                 "eval: {name} on {}: {:.1} ± {:.1}",
@@ -706,7 +794,7 @@ pub fn pipeline(a: &PipelineArgs) -> Result<()> {
         let first_stage = if a.quick { stages.len() - 1 } else { 0 };
         for (i, s) in stages.iter().enumerate().skip(first_stage) {
             let path = s.join("student.odm");
-            let name = format!("student {}", i + 1);
+            let name = stage_label(i).1;
             let seed = a.seed;
             entrants.push(robustness::Entrant {
                 name: name.clone(),
@@ -726,7 +814,7 @@ pub fn pipeline(a: &PipelineArgs) -> Result<()> {
         r.meta.insert("pipeline_out".into(), a.out.display().to_string().into());
         r.meta.insert("assets".into(), a.assets.as_ref().map(|p| p.display().to_string()).into());
         r.write(&a.out)?;
-        let last = format!("student {}", stages.len());
+        let last = stage_label(stages.len() - 1).1;
         println!("\nrobustness of the final student:\n{}", r.to_markdown(&last));
         println!(
             "final student: targets (original ≥ 95 %, procedural ≥ 90 %, middle perturbation levels ≥ 80 % of the teacher) {}",
@@ -748,6 +836,18 @@ pub fn pipeline(a: &PipelineArgs) -> Result<()> {
     m.meta.insert(
         "walker_tasks".into(),
         a.walker_tasks.iter().map(|t| t.name()).collect::<Vec<_>>().join(",").into(),
+    );
+    m.meta.insert(
+        "dagger".into(),
+        (a.dagger_episodes > 0)
+            .then(|| {
+                serde_json::json!({
+                    "tasks": a.dagger_tasks.iter().map(|t| t.name()).collect::<Vec<_>>().join(","),
+                    "episodes": a.dagger_episodes,
+                    "epochs": a.dagger_epochs,
+                })
+            })
+            .into(),
     );
     m.meta.insert("loss".into(), a.loss.clone().into());
     m.meta.insert("norm".into(), a.norm.clone().into());

@@ -25,8 +25,8 @@ else
   echo "50-pipeline-quick: NOT RUN in the original look: $discorl absent (procedural look only)"
 fi
 "$bin" pipeline --quick --out "$out/pipeline" --walker-tasks TR --walker-episodes 1 \
-  --randomize --robustness --eval-seed 77 "${assets[@]}"
-"$bin" eval --model "$out/pipeline/stage3/student.odm" --task TE --episodes 2 --seed 1 --json "$out/te.json"
+  --dagger-tasks TE --dagger-episodes 1 --randomize --robustness --eval-seed 77 "${assets[@]}"
+"$bin" eval --model "$out/pipeline/dagger/student.odm" --task TE --episodes 2 --seed 1 --json "$out/te.json"
 "$OMNIDRIVE_PYTHON" - "$out" <<'PY'
 import json, math, sys
 from pathlib import Path
@@ -39,13 +39,23 @@ import numpy as np
 n = len(np.load(w / "preprocessed_data.npz")["actions"])
 assert n == 251, n
 assert m["meta"]["walker_episodes"] == 1 and m["meta"]["walker_tasks"] == "TR", m["meta"]
-assert len(m["rows"]) == 4 and m["rows"][-1]["is_teacher"], [r["name"] for r in m["rows"]]
+# stages 1-3, the DAgger-refined student, the teacher
+names = [r["name"] for r in m["rows"]]
+assert len(names) == 5 and m["rows"][-1]["is_teacher"] and names[3] == "student after stage 3 + DAgger (TE)", names
+# the DAgger set: one TE episode driven by the stage-3 blob, labelled by the oracle
+d = out / "pipeline/datasets/omnirobot_te_dagger"
+conf = json.loads((d / "dataset_config.json").read_text())
+assert conf["policy"] == "driven" and conf["teacher"] == "oracle-TE" and conf["driver"] == "final stage student", conf
+assert len(np.load(d / "preprocessed_data.npz")["actions"]) == 251
+assert m["meta"]["dagger"] == {"tasks": "TE", "episodes": 1, "epochs": 1}, m["meta"]["dagger"]
+log = json.loads((out / "pipeline/dagger/train_log.json").read_text())
+assert log["init"].endswith("stage3/student.pt") and "omnirobot_te_dagger" in log["sources"], (log["init"], log["sources"])
 for r in m["rows"]:
     for t in m["tasks"]:
         c = r["results"][t]
         assert c["episodes"] == 2 and len(c["rewards"]) == 2 and math.isfinite(c["mean"]), (r["name"], t, c)
 # domain randomisation was applied and recorded per episode
-for name in ("omnirobot_tr", "omnirobot_tc", "omnirobot_te", "omnirobot_tr_walker"):
+for name in ("omnirobot_tr", "omnirobot_tc", "omnirobot_te", "omnirobot_tr_walker", "omnirobot_te_dagger"):
     d = out / "pipeline/datasets" / name
     r = json.loads((d / "randomization.json").read_text())
     conf = json.loads((d / "dataset_config.json").read_text())
@@ -57,7 +67,7 @@ looks = 1 if m["meta"]["look"] == "procedural" else 2
 assert len(rb["conditions"]) == looks + 12, len(rb["conditions"])
 for c in rb["conditions"]:
     rows = c["matrix"]["rows"]
-    assert [r["name"] for r in rows] == ["student 3", "teacher (oracle)"], [r["name"] for r in rows]
+    assert [r["name"] for r in rows] == ["student 3+dagger", "teacher (oracle)"], [r["name"] for r in rows]
     for r in rows:
         for t in ("TR", "TC", "TE"):
             assert r["results"][t]["episodes"] == 1 and math.isfinite(r["results"][t]["mean"]), (c["label"], r["name"], t)

@@ -272,6 +272,20 @@ def test_model_card_reads_the_pipeline_outputs(tmp_path):
     assert "| TR | 90.0 ± 3.0 | 100.0 ± 1.0 | 90.0 % |" in card
     assert "| 2 | 0.05000 | 0.01000 | 90.0 % |" in card
     assert "omnidrive pipeline --seed 0" in card and "7530 frames" in card
+    assert "DAgger" not in card and "OUT/stage3/student.onnx" in card
+    # with a DAgger round: its dataset, fine-tuning epochs and time, and OUT/dagger to copy
+    meta["dagger"] = {"tasks": "TE", "episodes": 30, "epochs": 1}
+    meta["timings"].update({"dataset_dagger_s": 16.0, "train_dagger_s": 240.0})
+    (tmp_path / "forgetting.json").write_text(json.dumps({"tasks": tasks, "rows": rows, "meta": meta}))
+    (tmp_path / "dagger").mkdir()
+    dlog = dict(log, sources=["a", "b", "c", "omnirobot_te_dagger"], n_frames=15060, seconds=200.0,
+                config=TrainConfig(epochs=1).__dict__, best_epoch=1, best_val_loss=0.02,
+                history=[{"epoch": 1, "train_loss": 0.04, "val_loss": 0.02, "val_agreement": 0.85}])
+    (tmp_path / "dagger" / "train_log.json").write_text(json.dumps(dlog))
+    card = model_card(tmp_path, "omnidrive pipeline --dagger-episodes 30")
+    assert "refined by one DAgger round on TE" in card
+    assert "drives 30 episodes" in card and "15060 frames" in card and "DAgger round 256 s" in card
+    assert "| DAgger 1 | 0.04000 | 0.02000 | 85.0 % |" in card and "OUT/dagger/student.onnx" in card
 
 
 def _robustness(frac: float, name: str = "student") -> dict:

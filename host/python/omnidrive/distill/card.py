@@ -126,19 +126,24 @@ def model_card(run: Path, command: str, stage: str = "stage3",
     m = json.loads((run / "forgetting.json").read_text())
     log = json.loads((run / stage / "train_log.json").read_text())
     meta = m.get("meta", {})
+    dagger = meta.get("dagger")
+    dlog = json.loads((run / "dagger" / "train_log.json").read_text()) if dagger else None
     tasks = m["tasks"]
     rows = m["rows"]
     teacher = next(r for r in rows if r.get("is_teacher"))
     final = [r for r in rows if not r.get("is_teacher")][-1]
     t = meta.get("timings", {})
-    train_s = sum(v for k, v in t.items() if k.startswith("train_"))
+    train_s = sum(v for k, v in t.items() if k.startswith("train_stage"))
     rb = _load(extras.robustness)
     lines = [
         "# omnidrive bundled student: one CNN for TR + TC + TE (no task label)",
         "",
         "`student.onnx` (PyTorch export with omnidrive metadata) and `student.odm` (compiled for the",
         "omnidrive runtime) are the student after the third stage of DisCoRL's continual sequence",
-        "TR → TC → TE, distilled from the simulator's oracle teachers. It sees only the camera frame.",
+        "TR → TC → TE, distilled from the simulator's oracle teachers"
+        + (f", then refined by one DAgger round on {dagger['tasks']} (the student drives, the oracle labels"
+           " the states it reaches, the student is fine-tuned on everything)" if dagger else "")
+        + ". It sees only the camera frame.",
         "",
     ]
     if rb is not None:
@@ -216,8 +221,16 @@ def model_card(run: Path, command: str, stage: str = "stage3",
         f"{log['config']['lr']}, batch {log['config']['batch_size']}, {100 * log['config']['validation']:.0f} % held out "
         f"({log['n_val']} frames), {log['config']['epochs']} epochs (earlier stages {meta.get('early_epochs')}), "
         f"best epoch {log['best_epoch']} (val loss {log['best_val_loss']:.5f}), seed {log['config']['seed']}",
+        *([f"* DAgger round (`--dagger-tasks {dagger['tasks']} --dagger-episodes {dagger['episodes']}`): the stage-3 "
+           f"student's blob drives {dagger['episodes']} episodes per listed task in the simulator on the frames it would see "
+           "(same look and randomisation as the datasets), the oracle labels every state; then the stage-3 weights are "
+           f"fine-tuned {dlog['config']['epochs']} epoch(s) on all datasets plus these ({', '.join(dlog['sources'])}: "
+           f"{dlog['n_frames']} frames), val loss {dlog['best_val_loss']:.5f} (a different split: the data changed), "
+           f"{dlog['seconds']:.0f} s"] if dagger else []),
         f"* training time on {meta.get('machine', 'this machine')} (torch threads {log['config']['threads']}): final stage "
-        f"{log['seconds']:.0f} s; all three stages incl. data loading and export {train_s:.0f} s; whole pipeline "
+        f"{log['seconds']:.0f} s; all three stages incl. data loading and export {train_s:.0f} s; "
+        + (f"DAgger round {t.get('dataset_dagger_s', 0) + t.get('train_dagger_s', 0):.0f} s; " if dagger else "")
+        + "whole pipeline "
         f"{t.get('total_s', float('nan')):.0f} s"
         + (f" (of which the robustness evaluation {t['robustness_s']:.0f} s)" if "robustness_s" in t else ""),
     ]
@@ -233,6 +246,8 @@ def model_card(run: Path, command: str, stage: str = "stage3",
     ]
     for h in log["history"]:
         lines.append(f"| {h['epoch']} | {h['train_loss']:.5f} | {h['val_loss']:.5f} | {100 * h['val_agreement']:.1f} % |")
+    for h in (dlog or {}).get("history", []):
+        lines.append(f"| DAgger {h['epoch']} | {h['train_loss']:.5f} | {h['val_loss']:.5f} | {100 * h['val_agreement']:.1f} % |")
     rnd = run / "randomization.md"
     if rnd.exists():
         lines += [
@@ -275,7 +290,7 @@ def model_card(run: Path, command: str, stage: str = "stage3",
         command,
         "```",
         "",
-        "then copy `OUT/stage3/student.onnx` and `student.odm` here.",
+        f"then copy `OUT/{'dagger' if dagger else stage}/student.onnx` and `student.odm` here.",
     ]
     rep = _load(extras.reproducibility)
     if rep is not None:
@@ -284,7 +299,7 @@ def model_card(run: Path, command: str, stage: str = "stage3",
             "",
             f"Two runs of this command ({rep.get('date')}, {rep.get('machine')}) gave "
             f"{'byte-identical' if same else 'DIFFERENT'} outputs: {rep.get('files')} files compared "
-            f"(datasets, stage 1–3 students and blobs); `student.odm` sha256 `{rep.get('student_odm_sha256', '')[:16]}…`, "
+            f"(datasets, stage 1–3{' and DAgger' if dagger else ''} students and blobs); `student.odm` sha256 `{rep.get('student_odm_sha256', '')[:16]}…`, "
             f"`student.onnx` sha256 `{rep.get('student_onnx_sha256', '')[:16]}…`.",
         ]
     lines.append("")

@@ -1,0 +1,121 @@
+//! One DAgger round after the last stage of `omnidrive pipeline` (`--dagger-tasks`,
+//! `--dagger-episodes`).
+//!
+//! Distillation shows the student the states its teacher visits. A student that errs
+//! drifts into states the teacher never reaches (in TE: cornered by the chaser, or late in
+//! turning away), and there it has no example to follow — behaviour cloning's compounding
+//! error. DAgger (Ross et al., 2011) closes that gap: the student drives, the teacher labels
+//! every state the student reaches, and the student is trained again on the union. Here one
+//! round: for each listed task, the final stage's compiled student drives
+//! `--dagger-episodes` episodes in the simulator on the frames it would see (the same look
+//! and domain randomisation as the datasets), the task's teacher labels them
+//! (`SamplingMode::Driven`), and the final student is fine-tuned from its own weights on
+//! every dataset plus these, for `--dagger-epochs` epochs. The result goes to `OUT/dagger/`
+//! and is the pipeline's final student.
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::Result;
+use omnidrive_sim::dataset::{DatasetConfig, SamplingMode, write_dataset_driven};
+use omnidrive_sim::randomize::Randomization;
+use omnidrive_sim::{EnvConfig, Look, RenderConfig, Task};
+
+use super::{Choice, RuntimePolicy, TaskTeachers, compile_stage, dataset_bar, distill_command, run_cmd};
+
+/// Base episode seed of task `index`'s DAgger dataset (the on-policy sets use
+/// 1000·(i+1)·(seed+1), the walker sets 7000·(i+1)·(seed+1)).
+pub fn episode_seed_base(index: usize, seed: u64) -> u64 {
+    9000 * (index as u64 + 1) * (seed + 1)
+}
+
+/// What one round needs from the pipeline.
+pub struct Round<'a> {
+    /// The pipeline's output folder.
+    pub out: &'a Path,
+    /// The pipeline's tasks in order (their index fixes the episode seeds).
+    pub tasks: &'a [Task],
+    /// Tasks that get a student-driven dataset.
+    pub dagger_tasks: &'a [Task],
+    pub episodes: u32,
+    pub epochs: u32,
+    /// The final stage's folder: its `student.odm` drives, its `student.pt` is the start.
+    pub last_stage: &'a Path,
+    /// Every dataset the final stage trained on.
+    pub datasets: &'a [PathBuf],
+    pub teachers: &'a TaskTeachers,
+    pub look: &'a Look,
+    pub randomize: bool,
+    pub size: u32,
+    pub seed: u64,
+    pub loss: &'a str,
+    pub norm: &'a str,
+    pub python: &'a Path,
+    pub omnidrive: &'a Path,
+    pub resume: bool,
+}
+
+/// What the round made.
+pub struct Outcome {
+    /// `OUT/dagger`: student.pt/.onnx/.odm, train_log.json, loss_curve.png.
+    pub stage: PathBuf,
+    pub dataset_s: f64,
+    pub train_s: f64,
+}
+
+/// Records the student-driven datasets, fine-tunes, compiles.
+pub fn run(r: &Round) -> Result<Outcome> {
+    let t0 = Instant::now();
+    let driver_blob = r.last_stage.join("student.odm");
+    let mut datasets = Vec::new();
+    for task in r.dagger_tasks {
+        let index = r.tasks.iter().position(|t| t == task).unwrap_or(r.tasks.len());
+        let ds = r
+            .out
+            .join("datasets")
+            .join(format!("omnirobot_{}_dagger", task.name().to_ascii_lowercase()));
+        if r.resume && ds.join("preprocessed_data.npz").exists() {
+            println!("dagger: reusing dataset {}", ds.display());
+        } else {
+            let mut cfg = DatasetConfig::new(&ds, *task, r.episodes, episode_seed_base(index, r.seed));
+            cfg.mode = SamplingMode::Driven;
+            cfg.render = RenderConfig::new(r.size, r.size);
+            cfg.randomization = r.randomize.then_some(Randomization::STANDARD);
+            let mut driver = RuntimePolicy::load(&driver_blob, Choice::Argmax, r.seed)?.named("final stage student");
+            let mut teacher = r.teachers.get(*task).build(*task)?;
+            let total = u64::from(r.episodes) * u64::from(EnvConfig::new(*task).max_steps);
+            let pb = dataset_bar(total, &format!("dagger dataset {}", task.name()));
+            let s = write_dataset_driven(&cfg, r.look, teacher.as_mut(), &mut driver, &mut |done, _| pb.set_position(done))?;
+            pb.finish_and_clear();
+            println!(
+                "dagger: dataset {} ({} frames, {} episodes driven by {}, labelled by {}, mean reward {:.1})",
+                ds.display(),
+                s.rows,
+                s.episodes,
+                driver_blob.display(),
+                teacher.name(),
+                s.mean_reward
+            );
+        }
+        datasets.push(ds);
+    }
+    let dataset_s = t0.elapsed().as_secs_f64();
+    let t0 = Instant::now();
+    let stage = r.out.join("dagger");
+    if r.resume && stage.join("student.odm").exists() && stage.join("train_log.json").exists() {
+        println!("dagger: reusing {}", stage.join("student.odm").display());
+    } else {
+        let all: Vec<PathBuf> = r.datasets.iter().chain(&datasets).cloned().collect();
+        let init = r.last_stage.join("student.pt");
+        let c = distill_command(r.python, &stage, &all, r.size, r.epochs, r.seed, r.loss, r.norm, Some(&init));
+        println!(
+            "dagger: fine-tuning {} for {} epoch(s) on {} datasets into {}",
+            init.display(),
+            r.epochs,
+            all.len(),
+            stage.display()
+        );
+        run_cmd(c, "DAgger fine-tuning (python -m omnidrive.distill train --init)")?;
+        compile_stage(r.omnidrive, &stage)?;
+    }
+    Ok(Outcome { stage, dataset_s, train_s: t0.elapsed().as_secs_f64() })
+}
