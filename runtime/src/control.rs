@@ -53,7 +53,7 @@ use omnidrive_wheel_control::protocol::firmware::{
 };
 use omnidrive_wheel_control::supervisor::{
     self, FrameBuf, FrameSink, Inbound, MAX_FRAMES_PER_TICK, State, Supervisor, SupervisorConfig,
-    TxError,
+    CommsError,
 };
 
 /// Telemetry frames one tick can add after the supervisor's frames (probs, status,
@@ -365,8 +365,8 @@ impl<P: Policy> ControlLoop<P> {
     }
 
     /// Reports a transmit failure or bus-off: the supervisor latches a comms fault.
-    pub fn on_tx_error(&mut self, now_us: u64, err: TxError) {
-        self.sup.on_tx_error(now_us, err);
+    pub fn on_comms_error(&mut self, now_us: u64, err: CommsError) {
+        self.sup.on_comms_error(now_us, err);
     }
 
     /// Reports a lockstep clock problem: the supervisor latches Fault(Clock) and the

@@ -60,7 +60,7 @@
 //! | axis error bit `ESTOP_REQUESTED` (0x02000000) | on the frame | EStop(Axis) |
 //! | CANSimple `Estop` from any node 0..=7 (any state, any DLC, RTR too) | on the frame | EStop(Bus) |
 //! | host `Fw_Estop` (any DLC, RTR too) / [`Supervisor::estop`] (any state) | immediately | EStop(Host) |
-//! | write error / bus-off ([`Supervisor::on_tx_error`]) | immediately | Fault(Comms) |
+//! | write/read error, bus-off ([`Supervisor::on_comms_error`]) | immediately | Fault(Comms) |
 //! | lockstep clock lost / jumped / stalled ([`Supervisor::on_clock_fault`]) | immediately | Fault(Clock) |
 //!
 //! Frames that fail to decode, or come from a node id 0..=7 that is not configured,
@@ -186,7 +186,7 @@ pub enum Fault {
         problem: SetupProblem,
     },
     /// The caller reported a transmit failure.
-    Comms(TxError),
+    Comms(CommsError),
     /// The caller reported a lockstep clock problem.
     Clock(ClockFault),
 }
@@ -302,13 +302,17 @@ impl State {
     }
 }
 
-/// A transmit failure reported by the caller's CAN driver.
+/// A CAN failure reported by the caller's driver: the supervisor cannot trust the bus
+/// in either direction after one, so each latches Fault(Comms).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum TxError {
+pub enum CommsError {
     /// The controller went bus-off.
     BusOff,
     /// A write failed (queue full, interface down, ...).
     WriteFailed,
+    /// A read failed (socket error, interface gone): heartbeats and commands can no longer
+    /// arrive.
+    ReadFailed,
 }
 
 /// Ignored received frames, one counter per reason, plus transmit-side counts.
@@ -369,7 +373,7 @@ pub struct EventCounters {
     pub tx_frames: u32,
     /// Frames that did not fit the sink.
     pub tx_dropped: u32,
-    /// Transmit failures reported through `on_tx_error`.
+    /// CAN failures (write, read, bus-off) reported through `on_comms_error`.
     pub tx_errors: u32,
     /// `now` values smaller than an earlier one (clamped).
     pub time_backwards: u32,
@@ -777,7 +781,7 @@ impl Supervisor {
 
     /// Reports a transmit failure or bus-off from the CAN driver: latches
     /// Fault(Comms) (an e-stop stays an e-stop) and retries the stop burst.
-    pub fn on_tx_error(&mut self, now: u64, err: TxError) {
+    pub fn on_comms_error(&mut self, now: u64, err: CommsError) {
         self.clock(now);
         self.ev.tx_errors = self.ev.tx_errors.saturating_add(1);
         self.latch(State::Fault(Fault::Comms(err)));

@@ -14,7 +14,7 @@ use omnidrive_wheel_control::protocol::{CanFrame, Rejection};
 use omnidrive_wheel_control::supervisor::{
     Awaiting, ClockFault, CommandError, ConfigError, EStopSource, Fault, FrameBuf, Inbound,
     MAX_FRAMES_PER_TICK, SetpointError, SetupDone, SetupProblem, State, Supervisor,
-    SupervisorConfig, TickBuf, TickError, TxError,
+    SupervisorConfig, TickBuf, TickError, CommsError,
 };
 
 const TICK_US: u64 = 10_000; // 100 Hz control tick
@@ -548,7 +548,7 @@ fn a_slow_node_stops_at_once_and_the_next_arm_succeeds() {
     // Node 4 now takes 0.5 s per Set_Axis_State other than IDLE and queues requests.
     *rig.axes.faults_mut(1) = NodeFaults { state_change_us: 500_000, ..NodeFaults::default() };
     let t = rig.now;
-    rig.sup.on_tx_error(rig.now, TxError::BusOff);
+    rig.sup.on_comms_error(rig.now, CommsError::BusOff);
     rig.step();
     // IDLE is never slow on an ODrive: the burst alone stops it, in the next tick.
     assert!(!rig.axes.axis(1).closed_loop(), "the slow node reached IDLE");
@@ -641,8 +641,8 @@ fn non_finite_and_too_fast_setpoints_are_rejected_and_zeroed() {
 fn comms_error_latches_fault_and_small_sink_retries_stop() {
     let mut rig = Rig::new();
     rig.arm_and_run();
-    rig.sup.on_tx_error(rig.now, TxError::BusOff);
-    assert_eq!(rig.sup.state(), State::Fault(Fault::Comms(TxError::BusOff)));
+    rig.sup.on_comms_error(rig.now, CommsError::BusOff);
+    assert_eq!(rig.sup.state(), State::Fault(Fault::Comms(CommsError::BusOff)));
     // A sink with room for only 2 frames: the burst does not fit, is reported,
     // and retried on the next tick with a proper buffer.
     let mut small: FrameBuf<CanFrame, 2> = FrameBuf::new();

@@ -22,7 +22,7 @@ use omnidrive_runtime::control::{
 };
 use omnidrive_wheel_control::protocol::firmware::{self, FwMessage};
 use omnidrive_wheel_control::protocol::{CanFrame, ids};
-use omnidrive_wheel_control::supervisor::{ClockFault, Inbound, State, TxError};
+use omnidrive_wheel_control::supervisor::{ClockFault, Inbound, State, CommsError};
 
 use crate::clock::{LockstepClock, LockstepGuard, MonotonicClock, SyncRefused};
 use crate::config::ClockMode;
@@ -281,11 +281,11 @@ impl<T: Transport, F: FrameSource, P: Policy> Runner<T, F, P> {
                 self.stats.bus_errors += 1;
                 if e.is_fault() {
                     let err = if e == crate::transport::BusError::BusOff {
-                        TxError::BusOff
+                        CommsError::BusOff
                     } else {
-                        TxError::WriteFailed
+                        CommsError::WriteFailed
                     };
-                    self.control.on_tx_error(now_us, err);
+                    self.control.on_comms_error(now_us, err);
                     tracing::error!(?e, "CAN bus error: comms fault latched");
                 }
             }
@@ -307,7 +307,7 @@ impl<T: Transport, F: FrameSource, P: Policy> Runner<T, F, P> {
             }
         }
         if failed {
-            self.control.on_tx_error(now_us, TxError::WriteFailed);
+            self.control.on_comms_error(now_us, CommsError::WriteFailed);
         }
     }
 
@@ -359,7 +359,7 @@ impl<T: Transport, F: FrameSource, P: Policy> Runner<T, F, P> {
                 if self.stats.rx_errors.is_power_of_two() {
                     tracing::error!(error = %e, count = self.stats.rx_errors, "CAN receive failed");
                 }
-                self.control.on_tx_error(now_us, TxError::WriteFailed);
+                self.control.on_comms_error(now_us, CommsError::ReadFailed);
                 // Do not spin on a dead interface.
                 std::thread::sleep(wait);
                 None
@@ -491,7 +491,7 @@ impl<T: Transport, F: FrameSource, P: Policy> Runner<T, F, P> {
                 Err(e) => {
                     self.stats.tx_errors += 1;
                     tracing::error!(error = %e, "CAN write failed: comms fault latched");
-                    self.control.on_tx_error(now_us, TxError::WriteFailed);
+                    self.control.on_comms_error(now_us, CommsError::WriteFailed);
                 }
             }
         }

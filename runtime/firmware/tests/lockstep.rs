@@ -8,7 +8,7 @@ use common::set_input_vels;
 use common::{CAM, Rig, colour_model, solid};
 use omnidrive_firmware::transport::BusError;
 use omnidrive_wheel_control::kinematics::MotorVelocities;
-use omnidrive_wheel_control::supervisor::{Fault, State, TxError};
+use omnidrive_wheel_control::supervisor::{Fault, State, CommsError};
 
 fn three_vels(out: &[omnidrive_wheel_control::protocol::CanFrame]) -> [f32; 3] {
     let v: Vec<(u8, f32)> = set_input_vels(out.iter()).collect();
@@ -113,7 +113,7 @@ fn bus_off_and_write_errors_latch_a_comms_fault_and_stop() {
     assert!(three_vels(&rig.out).iter().any(|v| v.abs() > 0.1));
     rig.bus.inject_bus_error(BusError::BusOff);
     let r = rig.step(Some(&px));
-    assert_eq!(r.state, State::Fault(Fault::Comms(TxError::BusOff)));
+    assert_eq!(r.state, State::Fault(Fault::Comms(CommsError::BusOff)));
     assert!(set_input_vels(rig.out.iter()).all(|(_, v)| v == 0.0));
     assert!((0..3).all(|i| rig.nodes.axis(i).setpoint == 0.0 && !rig.nodes.axis(i).closed_loop()));
     assert_eq!(rig.runner.stats().bus_errors, 1);
@@ -126,7 +126,42 @@ fn bus_off_and_write_errors_latch_a_comms_fault_and_stop() {
     rig.runner.transport_mut().set_tx_fault(false);
     assert!(rig.runner.stats().tx_errors > 0);
     let r = rig.step(Some(&px));
-    assert_eq!(r.state, State::Fault(Fault::Comms(TxError::WriteFailed)));
+    assert_eq!(r.state, State::Fault(Fault::Comms(CommsError::WriteFailed)));
+    assert!(set_input_vels(rig.out.iter()).all(|(_, v)| v == 0.0));
+}
+
+#[test]
+fn a_failing_receive_latches_a_comms_read_fault_and_stops() {
+    let blob = colour_model();
+    let px = solid(CAM.0 as usize, CAM.1 as usize, [255, 0, 0]);
+    let mut rig = Rig::new(&blob, "velocity");
+    rig.arm();
+    for _ in 0..20 {
+        rig.step(Some(&px));
+    }
+    assert!(three_vels(&rig.out).iter().any(|v| v.abs() > 0.1));
+    // While reads fail no sync arrives, so the runner waits (it must not spin or drive);
+    // another thread ends that wait. The state is what is checked, not how long it took.
+    rig.runner.transport_mut().set_rx_fault(true);
+    let stop = std::sync::atomic::AtomicBool::new(false);
+    let (runner, stop_ref) = (&mut rig.runner, &stop);
+    let r = std::thread::scope(|s| {
+        s.spawn(|| {
+            std::thread::sleep(std::time::Duration::from_millis(50));
+            stop_ref.store(true, std::sync::atomic::Ordering::Relaxed);
+        });
+        runner.step(stop_ref)
+    });
+    assert!(r.is_none(), "no sync, no tick: {r:?}");
+    assert_eq!(
+        rig.runner.control.supervisor().state(),
+        State::Fault(Fault::Comms(CommsError::ReadFailed)),
+        "a receive failure is a read fault, not a write fault"
+    );
+    rig.runner.transport_mut().set_rx_fault(false);
+    assert!(rig.runner.stats().rx_errors > 0);
+    let r = rig.step(Some(&px));
+    assert_eq!(r.state, State::Fault(Fault::Comms(CommsError::ReadFailed)));
     assert!(set_input_vels(rig.out.iter()).all(|(_, v)| v == 0.0));
 }
 

@@ -13,7 +13,7 @@ use omnidrive_wheel_control::cansimple::{self, AxisState, Message};
 use omnidrive_wheel_control::protocol::{self, BusMessage, CanFrame, firmware};
 use omnidrive_wheel_control::supervisor::{
     EStopSource, FrameBuf, MAX_FRAMES_PER_TICK, State, Supervisor, SupervisorConfig, TickBuf,
-    TxError,
+    CommsError,
 };
 
 fn frame_from(bytes: &[u8]) -> Option<CanFrame> {
@@ -145,7 +145,7 @@ fuzz_target!(|data: &[u8]| {
             6 => sup.disarm(now),
             _ => match op >> 6 {
                 0 => sup.estop(now, EStopSource::Host),
-                1 => sup.on_tx_error(now, TxError::BusOff),
+                1 => sup.on_comms_error(now, CommsError::BusOff),
                 2 => now = now.saturating_sub(5_000), // clocks that jump back
                 _ => {
                     let mut tiny: FrameBuf<CanFrame, 1> = FrameBuf::new();

@@ -6,7 +6,8 @@
 //!
 //! Fault injection for tests: [`InProcessBus::inject_bus_error`] delivers an error event
 //! to every endpoint, [`BusEndpoint::set_tx_fault`] makes an endpoint's `send` fail with
-//! `ENOBUFS` as a saturated SocketCAN queue does.
+//! `ENOBUFS` as a saturated SocketCAN queue does, [`BusEndpoint::set_rx_fault`] its `recv`
+//! with `ENETDOWN`.
 
 use std::collections::VecDeque;
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
@@ -21,6 +22,7 @@ struct Queue {
     events: VecDeque<RxEvent>,
     dropped: u64,
     tx_fault: bool,
+    rx_fault: bool,
 }
 
 #[derive(Debug)]
@@ -77,6 +79,7 @@ impl InProcessBus {
             events: VecDeque::with_capacity(cap),
             dropped: 0,
             tx_fault: false,
+            rx_fault: false,
         });
         BusEndpoint {
             shared: self.shared.clone(),
@@ -112,6 +115,12 @@ impl BusEndpoint {
         lock(&self.shared).queues[self.index].tx_fault = on;
     }
 
+    /// While `on`, every `recv` on this endpoint fails with an I/O error (`ENETDOWN`, as
+    /// SocketCAN reports an interface that went down).
+    pub fn set_rx_fault(&self, on: bool) {
+        lock(&self.shared).queues[self.index].rx_fault = on;
+    }
+
     /// Received events this endpoint dropped because its queue was full.
     pub fn dropped(&self) -> u64 {
         lock(&self.shared).queues[self.index].dropped
@@ -134,6 +143,9 @@ impl Transport for BusEndpoint {
     fn recv(&mut self, timeout: Duration) -> Result<Option<RxEvent>, TransportError> {
         let deadline = Instant::now() + timeout;
         let mut st = lock(&self.shared);
+        if st.queues[self.index].rx_fault {
+            return Err(TransportError::Io(std::io::Error::from_raw_os_error(libc::ENETDOWN)));
+        }
         loop {
             if let Some(e) = st.queues[self.index].events.pop_front() {
                 return Ok(Some(e));
