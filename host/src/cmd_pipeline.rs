@@ -339,8 +339,8 @@ pub struct PipelineArgs {
     /// Tasks that get a student-driven DAgger dataset (with --dagger-episodes).
     #[arg(long, value_delimiter = ',', default_value = "TE")]
     pub dagger_tasks: Vec<Task>,
-    /// Fine-tuning epochs of the DAgger round.
-    #[arg(long, default_value_t = 1)]
+    /// Fine-tuning epochs of the DAgger round (≥ 1).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..))]
     pub dagger_epochs: u32,
     /// Domain randomisation of every dataset's frames (Randomization::STANDARD: with
     /// --assets, a share of procedural-look episodes; luminosity, exposure, white balance,
