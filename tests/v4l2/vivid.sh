@@ -74,5 +74,5 @@ frames=$(sed 's/\x1b\[[0-9;]*m//g' "$tmp/fw.log" | grep -o 'camera_frames: [0-9]
   || { echo "v4l2-vivid: FAIL: firmware on the camera: exit $rc, ${frames:-no} camera frames"; cat "$tmp/fw.log"; exit 1; }
 echo "v4l2-vivid: firmware on the camera: $frames camera frames, SIGTERM -> exit 0"
 
-"$test_exe" --nocapture --test-threads=1
+"$test_exe" --ignored --nocapture --test-threads=1
 echo "v4l2-vivid: PASS"

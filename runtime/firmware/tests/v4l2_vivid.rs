@@ -1,8 +1,8 @@
 //! The V4L2 frame source against a real V4L2 driver: the kernel's `vivid` virtual
 //! camera, in the VM of `tests/vm/run-in-vm` (`OMNIDRIVE_VM_MODULES=vivid`, run by
-//! `scripts/test.d/67-v4l2-vm.sh` through `tests/v4l2/vivid.sh`). Where no vivid device
-//! exists (the host) the test says so and checks nothing else; the suite greps for the
-//! line that proves it ran.
+//! `scripts/test.d/67-v4l2-vm.sh` through `tests/v4l2/vivid.sh` with `--ignored`). A plain
+//! `cargo test` reports it as ignored; run without a vivid device it fails. The suite also
+//! greps for the line that proves it ran.
 //!
 //! vivid's default input is "Webcam 0" (discrete sizes 320×180, 640×360, 640×480, ...)
 //! showing 75 % colour bars (white, yellow, cyan, green, magenta, red, blue, black, left
@@ -202,12 +202,10 @@ fn vivid_disconnect(dev: &Path) -> bool {
 }
 
 #[test]
+#[ignore = "needs a vivid V4L2 camera: scripts/test.d/67-v4l2-vm.sh runs it in the VM"]
 fn vivid_camera_end_to_end() {
     let Some(dev) = vivid_device() else {
-        eprintln!(
-            "skipped: no vivid camera (run inside OMNIDRIVE_VM_MODULES=vivid tests/vm/run-in-vm)"
-        );
-        return;
+        panic!("no vivid camera: run inside OMNIDRIVE_VM_MODULES=vivid tests/vm/run-in-vm (scripts/test.d/67-v4l2-vm.sh)");
     };
 
     // Errors first (the device is free between opens).
