@@ -44,8 +44,10 @@ impl BenchResult {
     }
 }
 
-/// Times `model.run` (input already filled with a fixed pattern) `repeats` times after
-/// `warmup` runs on the current thread.
+/// Times `model.run` on a fixed input pattern `repeats` times after `warmup` runs on the
+/// current thread. `run` consumes its input (the arena reuses the input's memory), so the
+/// pattern is copied back before every run, outside the timed region: each timed run works
+/// on the same tensor, as the comparison engines do.
 pub fn bench_model(
     model: &Model<'_>,
     isa: Isa,
@@ -53,25 +55,31 @@ pub fn bench_model(
     repeats: usize,
 ) -> Result<BenchResult, RunError> {
     let mut arena = std::vec![0.0f32; model.required_arena_len()];
-    let input = model.input_mut(&mut arena)?;
-    for (i, v) in input.iter_mut().enumerate() {
-        *v = ((i * 7919) % 255) as f32 / 255.0 - 0.5;
-    }
+    let pattern: Vec<f32> = (0..model.input_mut(&mut arena)?.len())
+        .map(|i| ((i * 7919) % 255) as f32 / 255.0 - 0.5)
+        .collect();
+    let restore = |arena: &mut [f32]| -> Result<(), RunError> {
+        model.input_mut(arena)?.copy_from_slice(&pattern);
+        Ok(())
+    };
     for _ in 0..warmup {
+        restore(&mut arena)?;
         model.run_with_isa(isa, &mut arena)?;
     }
     let mut times = Vec::with_capacity(repeats);
-    let cpu0 = thread_cpu_ns();
+    let mut cpu_ns = 0u64;
     for _ in 0..repeats.max(1) {
+        restore(&mut arena)?;
+        let c = thread_cpu_ns();
         let t = Instant::now();
         let out = model.run_with_isa(isa, &mut arena)?;
         times.push(t.elapsed().as_secs_f64());
+        if let (Some(a), Some(b)) = (c, thread_cpu_ns()) {
+            cpu_ns += b.saturating_sub(a);
+        }
         std::hint::black_box(out);
     }
-    let cpu_mean_s = match (cpu0, thread_cpu_ns()) {
-        (Some(a), Some(b)) => Some(b.saturating_sub(a) as f64 / 1e9 / times.len() as f64),
-        _ => None,
-    };
+    let cpu_mean_s = thread_cpu_ns().map(|_| cpu_ns as f64 / 1e9 / times.len() as f64);
     times.sort_by(f64::total_cmp);
     Ok(BenchResult {
         isa,

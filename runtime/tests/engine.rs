@@ -299,3 +299,22 @@ fn model_and_output_sizes_are_bounded() {
     assert!(model <= 16 * 1024, "Model is {model} bytes");
     assert!(out <= 256, "Output is {out} bytes");
 }
+
+/// `run` consumes its input (documented on `Model::run`): on the bundled student the arena
+/// planner puts the first conv's output where the input sat, so a second run without
+/// refilling works on stale activations. Benchmarks restore the input before each run.
+#[test]
+fn run_consumes_its_input_so_a_rerun_needs_a_refill() {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/student.odm");
+    let blob = std::fs::read(path).unwrap_or_else(|e| panic!("{path}: {e} (the bundled student is in git)"));
+    let model = Model::load(&blob).unwrap();
+    let mut arena = vec![0.0f32; model.required_arena_len()];
+    let n = model.input_mut(&mut arena).unwrap().len();
+    let input: Vec<f32> = (0..n).map(|i| ((i * 7919) % 255) as f32 / 64.0 - 2.0).collect();
+    model.input_mut(&mut arena).unwrap().copy_from_slice(&input);
+    let first = model.run(&mut arena).unwrap().logits().to_vec();
+    assert_ne!(model.input_mut(&mut arena).unwrap(), &input[..], "the input region was reused");
+    model.input_mut(&mut arena).unwrap().copy_from_slice(&input);
+    let refilled = model.run(&mut arena).unwrap().logits().to_vec();
+    assert_eq!(first, refilled, "same input, same logits");
+}

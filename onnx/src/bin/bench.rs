@@ -40,12 +40,20 @@ fn stats(mut t: Vec<f64>) -> Stats {
     }
 }
 
-fn time_n(iters: usize, mut f: impl FnMut() -> Res<()>) -> Res<Stats> {
+fn time_n(iters: usize, f: impl FnMut() -> Res<()>) -> Res<Stats> {
+    time_prepared(iters, || Ok(()), f)
+}
+
+/// Times `f` `iters` times after a warm-up, calling `prepare` before every call outside the
+/// timed region (the runtime's `run` consumes its input: `prepare` puts it back).
+fn time_prepared(iters: usize, mut prepare: impl FnMut() -> Res<()>, mut f: impl FnMut() -> Res<()>) -> Res<Stats> {
     for _ in 0..(iters / 10).max(3) {
+        prepare()?;
         f()?;
     }
     let mut t = Vec::with_capacity(iters);
     for _ in 0..iters {
+        prepare()?;
         let a = Instant::now();
         f()?;
         t.push(a.elapsed().as_secs_f64());
@@ -154,22 +162,28 @@ fn main() -> Res<()> {
         let frames = noise_frames(l.image_height as usize, l.image_width as usize, 1, 9);
 
         // omnidrive runtime: run() on a preprocessed input (what the other two get), and the
-        // firmware path infer() = preprocess + run, reported separately.
+        // firmware path infer() = preprocess + run, reported separately. run() consumes its
+        // input, so the preprocessed tensor is copied back before every timed run (untimed).
         let model = Model::load(&c.blob).map_err(|e| e.to_string())?;
-        let mut arena = vec![0f32; model.required_arena_len()];
+        let arena = std::cell::RefCell::new(vec![0f32; model.required_arena_len()]);
         let f = &frames[0];
         let frame = omnidrive_runtime::Frame::rgb8(&f.rgb, f.width, f.height);
         model
-            .preprocess(&frame, &mut arena)
+            .preprocess(&frame, &mut arena.borrow_mut())
             .map_err(|e| e.to_string())?;
-        let s = time_n(iters, || {
-            std::hint::black_box(
-                model
-                    .run_with_isa(isa, &mut arena)
-                    .map_err(|e| e.to_string())?,
-            );
-            Ok(())
-        })?;
+        let input: Vec<f32> = model.input_mut(&mut arena.borrow_mut()).map_err(|e| e.to_string())?.to_vec();
+        let s = time_prepared(
+            iters,
+            || {
+                model.input_mut(&mut arena.borrow_mut()).map_err(|e| e.to_string())?.copy_from_slice(&input);
+                Ok(())
+            },
+            || {
+                std::hint::black_box(model.run_with_isa(isa, &mut arena.borrow_mut()).map_err(|e| e.to_string())?);
+                Ok(())
+            },
+        )?;
+        let mut arena = arena.into_inner();
         rows.push(Row {
             model: name.clone(),
             engine: "omnidrive",

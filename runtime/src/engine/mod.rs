@@ -111,11 +111,17 @@ impl Model<'_> {
 
     /// Runs the graph on the input already in the arena (see [`Model::input_mut`]) with the
     /// best ISA of this CPU ([`Isa::detect`]).
+    ///
+    /// **Consumes the input:** the arena planner lets later tensors reuse the input's memory
+    /// (the bundled student's first op writes where the input sat), so after `run` the input
+    /// tensor holds intermediate values. Fill it again ([`Model::preprocess`] or
+    /// [`Model::input_mut`]) before the next run; [`Model::infer`] does both.
     pub fn run(&self, arena: &mut [f32]) -> Result<Output, RunError> {
         self.run_with_isa(Isa::detect(), arena)
     }
 
-    /// Runs the graph with the given kernel ISA (benchmarks, cross-ISA tests).
+    /// Runs the graph with the given kernel ISA (benchmarks, cross-ISA tests). Consumes the
+    /// input like [`Model::run`].
     pub fn run_with_isa(&self, isa: Isa, arena: &mut [f32]) -> Result<Output, RunError> {
         self.check_arena(arena)?;
         if !isa.available() {
