@@ -28,6 +28,7 @@
 mod dagger;
 pub mod ground_truth;
 mod policy;
+mod record;
 mod report;
 pub mod robustness;
 pub mod teacher_onnx;
@@ -40,7 +41,7 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail, ensure};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
-use omnidrive_sim::dataset::{DatasetConfig, SamplingMode, write_dataset_with};
+use omnidrive_sim::dataset::SamplingMode;
 use omnidrive_sim::eval::{EvalPolicy, EvalReport, episode_seed, evaluate_with_effects};
 use omnidrive_sim::perturb::Perturbation;
 use omnidrive_sim::randomize::Randomization;
@@ -617,57 +618,27 @@ pub fn pipeline(a: &PipelineArgs) -> Result<()> {
             .join("datasets")
             .join(format!("omnirobot_{}", task.name().to_ascii_lowercase()));
         let t0 = Instant::now();
-        if a.resume && ds.join("preprocessed_data.npz").exists() {
-            println!("stage {n}/3: reusing dataset {}", ds.display());
-        } else {
-            let seed = 1000 * (i as u64 + 1) * (a.seed + 1);
-            let mut cfg = DatasetConfig::new(&ds, *task, sz.episodes, seed);
-            cfg.mode = mode;
-            cfg.render = RenderConfig::new(a.size, a.size);
-            cfg.randomization = a.randomize.then_some(Randomization::STANDARD);
-            let total = sz.episodes as u64 * u64::from(EnvConfig::new(*task).max_steps);
-            let pb = dataset_bar(total, &format!("stage {n}/3 dataset {}", task.name()));
-            let mut teacher = teachers.get(*task).build(*task)?;
-            let s = write_dataset_with(&cfg, &look, teacher.as_mut(), &mut |done, _| {
-                pb.set_position(done)
-            })?;
-            pb.finish_and_clear();
-            println!(
-                "stage {n}/3: dataset {} ({} frames, {} episodes, teacher {}, mean reward {:.1})",
-                ds.display(),
-                s.rows,
-                s.episodes,
-                teacher.name(),
-                s.mean_reward
-            );
-        }
-        datasets.push(ds);
+        let rec = |dir: PathBuf, episodes: u32, seed: u64, mode: SamplingMode| record::Recording {
+            dir,
+            task: *task,
+            episodes,
+            seed,
+            mode,
+            size: a.size,
+            randomize: a.randomize,
+            look: &look,
+            resume: a.resume,
+            label: format!("stage {n}/3"),
+        };
+        let on_policy = rec(ds, sz.episodes, 1000 * (i as u64 + 1) * (a.seed + 1), mode);
+        datasets.push(record::record(&on_policy, teachers.get(*task).build(*task)?.as_mut(), None)?);
         if a.walker_episodes > 0 && a.walker_tasks.contains(task) {
             let wds = a
                 .out
                 .join("datasets")
                 .join(format!("omnirobot_{}_walker", task.name().to_ascii_lowercase()));
-            if a.resume && wds.join("preprocessed_data.npz").exists() {
-                println!("stage {n}/3: reusing dataset {}", wds.display());
-            } else {
-                let seed = 7000 * (i as u64 + 1) * (a.seed + 1);
-                let mut cfg = DatasetConfig::new(&wds, *task, a.walker_episodes, seed);
-                cfg.mode = SamplingMode::GridWalker;
-                cfg.render = RenderConfig::new(a.size, a.size);
-                cfg.randomization = a.randomize.then_some(Randomization::STANDARD);
-                let total = u64::from(a.walker_episodes) * u64::from(EnvConfig::new(*task).max_steps);
-                let pb = dataset_bar(total, &format!("stage {n}/3 walker {}", task.name()));
-                let mut teacher = teachers.get(*task).build(*task)?;
-                let s = write_dataset_with(&cfg, &look, teacher.as_mut(), &mut |done, _| pb.set_position(done))?;
-                pb.finish_and_clear();
-                println!(
-                    "stage {n}/3: off-policy dataset {} ({} frames, grid walker, labelled by {})",
-                    wds.display(),
-                    s.rows,
-                    teacher.name()
-                );
-            }
-            datasets.push(wds);
+            let walker = rec(wds, a.walker_episodes, 7000 * (i as u64 + 1) * (a.seed + 1), SamplingMode::GridWalker);
+            datasets.push(record::record(&walker, teachers.get(*task).build(*task)?.as_mut(), None)?);
         }
         timings.insert(
             format!("dataset_{}_s", task.name()),

@@ -16,11 +16,11 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::Result;
-use omnidrive_sim::dataset::{DatasetConfig, SamplingMode, write_dataset_driven};
-use omnidrive_sim::randomize::Randomization;
-use omnidrive_sim::{EnvConfig, Look, RenderConfig, Task};
+use omnidrive_sim::dataset::SamplingMode;
+use omnidrive_sim::{Look, Task};
 
-use super::{Choice, RuntimePolicy, TaskTeachers, compile_stage, dataset_bar, distill_command, run_cmd};
+use super::record::{Recording, record};
+use super::{Choice, RuntimePolicy, TaskTeachers, compile_stage, distill_command, run_cmd};
 
 /// Base episode seed of task `index`'s DAgger dataset (the on-policy sets use
 /// 1000·(i+1)·(seed+1), the walker sets 7000·(i+1)·(seed+1)).
@@ -73,29 +73,20 @@ pub fn run(r: &Round) -> Result<Outcome> {
             .out
             .join("datasets")
             .join(format!("omnirobot_{}_dagger", task.name().to_ascii_lowercase()));
-        if r.resume && ds.join("preprocessed_data.npz").exists() {
-            println!("dagger: reusing dataset {}", ds.display());
-        } else {
-            let mut cfg = DatasetConfig::new(&ds, *task, r.episodes, episode_seed_base(index, r.seed));
-            cfg.mode = SamplingMode::Driven;
-            cfg.render = RenderConfig::new(r.size, r.size);
-            cfg.randomization = r.randomize.then_some(Randomization::STANDARD);
-            let mut driver = RuntimePolicy::load(&driver_blob, Choice::Argmax, r.seed)?.named("final stage student");
-            let mut teacher = r.teachers.get(*task).build(*task)?;
-            let total = u64::from(r.episodes) * u64::from(EnvConfig::new(*task).max_steps);
-            let pb = dataset_bar(total, &format!("dagger dataset {}", task.name()));
-            let s = write_dataset_driven(&cfg, r.look, teacher.as_mut(), &mut driver, &mut |done, _| pb.set_position(done))?;
-            pb.finish_and_clear();
-            println!(
-                "dagger: dataset {} ({} frames, {} episodes driven by {}, labelled by {}, mean reward {:.1})",
-                ds.display(),
-                s.rows,
-                s.episodes,
-                driver_blob.display(),
-                teacher.name(),
-                s.mean_reward
-            );
-        }
+        let rec = Recording {
+            dir: ds,
+            task: *task,
+            episodes: r.episodes,
+            seed: episode_seed_base(index, r.seed),
+            mode: SamplingMode::Driven,
+            size: r.size,
+            randomize: r.randomize,
+            look: r.look,
+            resume: r.resume,
+            label: "dagger".into(),
+        };
+        let mut driver = RuntimePolicy::load(&driver_blob, Choice::Argmax, r.seed)?.named("final stage student");
+        let ds = record(&rec, r.teachers.get(*task).build(*task)?.as_mut(), Some(&mut driver))?;
         datasets.push(ds);
     }
     let dataset_s = t0.elapsed().as_secs_f64();
