@@ -38,7 +38,7 @@ mod tests;
 
 use core::fmt;
 
-pub use policy::{CameraFrame, Decision, ModelPolicy, Policy, model_decision};
+pub use policy::{ArenaPolicy, CameraFrame, Decision, Policy, model_decision};
 
 use omnidrive_wheel_control::cansimple::{self, AxisState, Message, NodeId};
 use omnidrive_wheel_control::geometry::{GeometryError, NUM_WHEELS, RobotGeometry};

@@ -213,7 +213,7 @@ pub fn install(
 
 /// A verified model run by the runtime's engine, owning its arena and timing each
 /// decision: the [`Policy`] of the robot (the runtime's no_std
-/// [`omnidrive_runtime::control::ModelPolicy`] borrows its arena instead).
+/// [`omnidrive_runtime::control::ArenaPolicy`] borrows its arena instead).
 #[derive(Debug)]
 pub struct ModelPolicy<'m> {
     model: Model<'m>,

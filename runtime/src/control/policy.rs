@@ -58,7 +58,7 @@ impl<P: Policy + ?Sized> Policy for &mut P {
 /// Runs `model` on `frame` in `arena` (preprocessing as the blob says, then the graph)
 /// and turns its output into a [`Decision`] (argmax action, probabilities of actions
 /// 0..=3, `inference_us = 0`: there is no clock here). The one mapping from engine
-/// output to decision, shared by [`ModelPolicy`] and the firmware's timed policy.
+/// output to decision, shared by [`ArenaPolicy`] and the firmware's timed policy.
 pub fn model_decision(
     model: &crate::Model<'_>,
     arena: &mut [f32],
@@ -80,12 +80,12 @@ pub fn model_decision(
 /// A loaded model and a caller-owned arena as a [`Policy`] (no_std, no allocation): what
 /// a microcontroller build or an in-process simulator hands to the control loop.
 #[derive(Debug)]
-pub struct ModelPolicy<'m, 'a> {
+pub struct ArenaPolicy<'m, 'a> {
     model: crate::Model<'m>,
     arena: &'a mut [f32],
 }
 
-impl<'m, 'a> ModelPolicy<'m, 'a> {
+impl<'m, 'a> ArenaPolicy<'m, 'a> {
     /// Refuses an arena smaller than [`crate::Model::required_arena_len`].
     pub fn new(model: crate::Model<'m>, arena: &'a mut [f32]) -> Result<Self, crate::RunError> {
         let needed = model.required_arena_len();
@@ -103,7 +103,7 @@ impl<'m, 'a> ModelPolicy<'m, 'a> {
     }
 }
 
-impl Policy for ModelPolicy<'_, '_> {
+impl Policy for ArenaPolicy<'_, '_> {
     type Error = crate::RunError;
     fn decide(&mut self, frame: &CameraFrame<'_>) -> Result<Decision, crate::RunError> {
         model_decision(&self.model, self.arena, frame)

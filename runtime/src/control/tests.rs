@@ -561,11 +561,11 @@ fn model_policy_needs_a_big_enough_arena() {
     let model = crate::Model::load(&blob).unwrap();
     let mut small = [0.0f32; 6];
     assert!(matches!(
-        ModelPolicy::new(model.clone(), &mut small),
+        ArenaPolicy::new(model.clone(), &mut small),
         Err(crate::RunError::ArenaTooSmall { needed: 7, got: 6 })
     ));
     let mut arena = [0.0f32; 7];
-    let mut p = ModelPolicy::new(model, &mut arena).unwrap();
+    let mut p = ArenaPolicy::new(model, &mut arena).unwrap();
     let green = [0u8, 255, 0, 0, 255, 0];
     let d = p
         .decide(&CameraFrame {
