@@ -18,9 +18,10 @@ use omnidrive_wheel_control::protocol::frame::{
 };
 use thiserror::Error;
 
-/// Why a bus or log could not be used.
+/// Why the host could not use a CAN interface or a candump log (the transport's own
+/// `omnidrive_firmware::transport::BusError` is a bus condition such as bus-off).
 #[derive(Debug, Error)]
-pub enum BusError {
+pub enum HostBusError {
     /// The CAN interface could not be opened.
     #[error("cannot open CAN interface {iface:?}")]
     Open {
@@ -54,9 +55,9 @@ pub enum BusError {
 
 /// Opens `iface` (`fake` = in-process bus; otherwise SocketCAN with the kernel id filter
 /// off, so a monitor sees everything on the bus).
-pub fn open(iface: &str) -> Result<Box<dyn Transport + Send>, BusError> {
+pub fn open(iface: &str) -> Result<Box<dyn Transport + Send>, HostBusError> {
     let kernel_filter = false;
-    open_transport(iface, kernel_filter).map_err(|source| BusError::Open {
+    open_transport(iface, kernel_filter).map_err(|source| HostBusError::Open {
         iface: iface.to_string(),
         source,
     })
@@ -75,8 +76,8 @@ pub struct LogEntry {
 
 /// Reads a whole `candump -L` log; blank lines and `#` comments are skipped, the first
 /// malformed line is an error naming its line number.
-pub fn read_log(path: &Path) -> Result<Vec<LogEntry>, BusError> {
-    let io = |source| BusError::Io {
+pub fn read_log(path: &Path) -> Result<Vec<LogEntry>, HostBusError> {
+    let io = |source| HostBusError::Io {
         path: path.to_path_buf(),
         source,
     };
@@ -95,7 +96,7 @@ pub fn read_log(path: &Path) -> Result<Vec<LogEntry>, BusError> {
                 frame,
             }),
             Err(reason) => {
-                return Err(BusError::BadLine {
+                return Err(HostBusError::BadLine {
                     path: path.to_path_buf(),
                     line: i + 1,
                     reason,
@@ -126,8 +127,8 @@ pub struct LogWriter {
 
 impl LogWriter {
     /// Creates (truncates) `path`; lines name the interface `iface`.
-    pub fn create(path: &Path, iface: &str) -> Result<Self, BusError> {
-        let f = File::create(path).map_err(|source| BusError::Io {
+    pub fn create(path: &Path, iface: &str) -> Result<Self, HostBusError> {
+        let f = File::create(path).map_err(|source| HostBusError::Io {
             path: path.to_path_buf(),
             source,
         })?;
@@ -140,22 +141,22 @@ impl LogWriter {
     }
 
     /// Writes one line.
-    pub fn write(&mut self, t_us: u64, frame: &CanFrame) -> Result<(), BusError> {
+    pub fn write(&mut self, t_us: u64, frame: &CanFrame) -> Result<(), HostBusError> {
         self.line.clear();
         // Writing into a String cannot fail.
         let _ = write_candump_log_line(&mut self.line, t_us, &self.iface, frame);
         self.line.push('\n');
         self.out
             .write_all(self.line.as_bytes())
-            .map_err(|source| BusError::Io {
+            .map_err(|source| HostBusError::Io {
                 path: self.path.clone(),
                 source,
             })
     }
 
     /// Flushes buffered lines to the file.
-    pub fn flush(&mut self) -> Result<(), BusError> {
-        self.out.flush().map_err(|source| BusError::Io {
+    pub fn flush(&mut self) -> Result<(), HostBusError> {
+        self.out.flush().map_err(|source| HostBusError::Io {
             path: self.path.clone(),
             source,
         })
