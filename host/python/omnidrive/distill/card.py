@@ -279,7 +279,7 @@ def model_card(run: Path, command: str, stage: str = "stage3",
     if early is not None and early < full:
         lines += [
             f"Stages 1 and 2 train for {early} epoch(s) only (`--early-epochs`, to save time): their rows show",
-            f"under-training, not forgetting. The bundled stage-3 student trains {full} epochs on all three",
+            f"under-training, not forgetting. The {'stage-3 student that the DAgger round refines' if dagger else 'bundled stage-3 student'} trains {full} epochs on all three",
             "tasks' datasets.",
             "",
         ]
