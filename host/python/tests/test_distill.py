@@ -305,6 +305,16 @@ def _robustness(frac: float, name: str = "student") -> dict:
     return {"conditions": conds, "meta": {"seed": 2026, "episodes": 20, "machine": "test box"}}
 
 
+def test_changes_against_lists_cells_beyond_the_threshold():
+    from omnidrive.distill.card import changes_against
+
+    new, old = _robustness(0.97), _robustness(0.90)
+    out = changes_against(new, old)
+    assert out[2].startswith("* better: original TR 90.0 → 97.0 %") and "original + shift=24 TE 80.0 → 87.0 %" in out[2], out
+    assert out[3] == "* worse: none", out
+    assert changes_against(old, old)[2] == "* better: none"
+
+
 def test_model_card_tables_and_target_verdicts(tmp_path):
     from omnidrive.distill.card import demo_table, robustness_table, side_by_side, targets_met
 

@@ -117,6 +117,28 @@ def demo_table(demos: List[dict]) -> List[str]:
     return out
 
 
+def changes_against(new: dict, old: dict, points: float = 3.0) -> List[str]:
+    """The cells (condition × task) where `new`'s student is more than `points` percentage
+    points of the oracle above or below `old`'s, on the same conditions and seeds."""
+    def frac(rb):
+        return {(c["label"], t): _student_row(c["matrix"])["results"][t]["fraction_of_teacher"]
+                for c in rb["conditions"] for t in c["matrix"]["tasks"]}
+    a, b = frac(new), frac(old)
+    better, worse = [], []
+    for k in a:
+        if k in b and a[k] is not None and b[k] is not None:
+            d = 100 * (a[k] - b[k])
+            cell = f"{k[0]} {k[1]} {100 * b[k]:.1f} → {100 * a[k]:.1f} %"
+            if d > points:
+                better.append(cell)
+            elif d < -points:
+                worse.append(cell)
+    out = [f"Against it (cells more than {points:.0f} points of the oracle apart; the rest agree within that):", ""]
+    out.append("* better: " + ("; ".join(better) if better else "none"))
+    out.append("* worse: " + ("; ".join(worse) if worse else "none"))
+    return out
+
+
 def model_card(run: Path, command: str, stage: str = "stage3",
                extras: Optional[CardExtras] = None) -> str:
     """Markdown model card from a pipeline output folder `run` (forgetting.json + train logs)
@@ -199,6 +221,8 @@ def model_card(run: Path, command: str, stage: str = "stage3",
             *robustness_table(base),
             "",
         ]
+        if rb is not None:
+            lines += [*changes_against(rb, base), ""]
     lines += [
         "## Model",
         "",
