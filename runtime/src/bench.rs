@@ -67,19 +67,20 @@ pub fn bench_model(
         model.run_with_isa(isa, &mut arena)?;
     }
     let mut times = Vec::with_capacity(repeats);
-    let mut cpu_ns = 0u64;
+    // CPU time of the timed runs only (the restores are outside it, like the wall time)
+    let mut cpu_ns = thread_cpu_ns().map(|_| 0u64);
     for _ in 0..repeats.max(1) {
         restore(&mut arena)?;
         let c = thread_cpu_ns();
         let t = Instant::now();
         let out = model.run_with_isa(isa, &mut arena)?;
         times.push(t.elapsed().as_secs_f64());
-        if let (Some(a), Some(b)) = (c, thread_cpu_ns()) {
-            cpu_ns += b.saturating_sub(a);
+        if let (Some(sum), Some(a), Some(b)) = (cpu_ns.as_mut(), c, thread_cpu_ns()) {
+            *sum += b.saturating_sub(a);
         }
         std::hint::black_box(out);
     }
-    let cpu_mean_s = thread_cpu_ns().map(|_| cpu_ns as f64 / 1e9 / times.len() as f64);
+    let cpu_mean_s = cpu_ns.map(|ns| ns as f64 / 1e9 / times.len() as f64);
     times.sort_by(f64::total_cmp);
     Ok(BenchResult {
         isa,

@@ -76,7 +76,8 @@ impl std::str::FromStr for SamplingMode {
 }
 
 impl SamplingMode {
-    fn name(self) -> &'static str {
+    /// The mode's name as `dataset_config.json` records it (`policy`).
+    pub fn name(self) -> &'static str {
         match self {
             SamplingMode::OnPolicy => "on-policy",
             SamplingMode::GridWalker => "walker",

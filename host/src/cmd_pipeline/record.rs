@@ -43,7 +43,7 @@ pub fn record(r: &Recording, teacher: &mut dyn Teacher, driver: Option<&mut dyn 
     cfg.render = RenderConfig::new(r.size, r.size);
     cfg.randomization = r.randomize.then_some(Randomization::STANDARD);
     let total = u64::from(r.episodes) * u64::from(EnvConfig::new(r.task).max_steps);
-    let pb = dataset_bar(total, &format!("{} {} {}", r.label, r.mode_name(), r.task.name()));
+    let pb = dataset_bar(total, &format!("{} {} {}", r.label, r.mode.name(), r.task.name()));
     let mut progress = |done, _| pb.set_position(done);
     let driver_name = driver.as_ref().map(|d| d.name());
     let s = match driver {
@@ -57,21 +57,10 @@ pub fn record(r: &Recording, teacher: &mut dyn Teacher, driver: Option<&mut dyn 
         r.dir.display(),
         s.rows,
         s.episodes,
-        r.mode_name(),
+        r.mode.name(),
         driver_name.map(|n| format!(" by {n}")).unwrap_or_default(),
         teacher.name(),
         s.mean_reward
     );
     Ok(r.dir.clone())
-}
-
-impl Recording<'_> {
-    fn mode_name(&self) -> &'static str {
-        match self.mode {
-            SamplingMode::OnPolicy => "on-policy",
-            SamplingMode::GridWalker => "grid walker",
-            SamplingMode::Random => "random",
-            SamplingMode::Driven => "student-driven",
-        }
-    }
 }

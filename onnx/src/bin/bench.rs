@@ -40,22 +40,28 @@ fn stats(mut t: Vec<f64>) -> Stats {
     }
 }
 
-fn time_n(iters: usize, f: impl FnMut() -> Res<()>) -> Res<Stats> {
-    time_prepared(iters, || Ok(()), f)
+fn time_n(iters: usize, mut f: impl FnMut() -> Res<()>) -> Res<Stats> {
+    time_prepared(iters, &mut (), |_| Ok(()), |_| f())
 }
 
-/// Times `f` `iters` times after a warm-up, calling `prepare` before every call outside the
-/// timed region (the runtime's `run` consumes its input: `prepare` puts it back).
-fn time_prepared(iters: usize, mut prepare: impl FnMut() -> Res<()>, mut f: impl FnMut() -> Res<()>) -> Res<Stats> {
+/// Times `f(state)` `iters` times after a warm-up, calling `prepare(state)` before every
+/// call outside the timed region (the runtime's `run` consumes its input: `prepare` puts it
+/// back).
+fn time_prepared<S>(
+    iters: usize,
+    state: &mut S,
+    mut prepare: impl FnMut(&mut S) -> Res<()>,
+    mut f: impl FnMut(&mut S) -> Res<()>,
+) -> Res<Stats> {
     for _ in 0..(iters / 10).max(3) {
-        prepare()?;
-        f()?;
+        prepare(state)?;
+        f(state)?;
     }
     let mut t = Vec::with_capacity(iters);
     for _ in 0..iters {
-        prepare()?;
+        prepare(state)?;
         let a = Instant::now();
-        f()?;
+        f(state)?;
         t.push(a.elapsed().as_secs_f64());
     }
     Ok(stats(t))
@@ -165,25 +171,25 @@ fn main() -> Res<()> {
         // firmware path infer() = preprocess + run, reported separately. run() consumes its
         // input, so the preprocessed tensor is copied back before every timed run (untimed).
         let model = Model::load(&c.blob).map_err(|e| e.to_string())?;
-        let arena = std::cell::RefCell::new(vec![0f32; model.required_arena_len()]);
+        let mut arena = vec![0f32; model.required_arena_len()];
         let f = &frames[0];
         let frame = omnidrive_runtime::Frame::rgb8(&f.rgb, f.width, f.height);
         model
-            .preprocess(&frame, &mut arena.borrow_mut())
+            .preprocess(&frame, &mut arena)
             .map_err(|e| e.to_string())?;
-        let input: Vec<f32> = model.input_mut(&mut arena.borrow_mut()).map_err(|e| e.to_string())?.to_vec();
+        let input: Vec<f32> = model.input_mut(&mut arena).map_err(|e| e.to_string())?.to_vec();
         let s = time_prepared(
             iters,
-            || {
-                model.input_mut(&mut arena.borrow_mut()).map_err(|e| e.to_string())?.copy_from_slice(&input);
+            &mut arena,
+            |a| {
+                model.input_mut(a).map_err(|e| e.to_string())?.copy_from_slice(&input);
                 Ok(())
             },
-            || {
-                std::hint::black_box(model.run_with_isa(isa, &mut arena.borrow_mut()).map_err(|e| e.to_string())?);
+            |a| {
+                std::hint::black_box(model.run_with_isa(isa, a).map_err(|e| e.to_string())?);
                 Ok(())
             },
         )?;
-        let mut arena = arena.into_inner();
         rows.push(Row {
             model: name.clone(),
             engine: "omnidrive",

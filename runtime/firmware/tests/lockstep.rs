@@ -101,16 +101,22 @@ fn lockstep_runs_are_bit_for_bit_repeatable() {
     );
 }
 
+/// An armed rig driving on `px` (velocity motion), 20 ticks in: the wheels are turning.
+fn driving_rig<'m>(blob: &'m [u8], px: &[u8]) -> Rig<'m> {
+    let mut rig = Rig::new(blob, "velocity");
+    rig.arm();
+    for _ in 0..20 {
+        rig.step(Some(px));
+    }
+    assert!(three_vels(&rig.out).iter().any(|v| v.abs() > 0.1));
+    rig
+}
+
 #[test]
 fn bus_off_and_write_errors_latch_a_comms_fault_and_stop() {
     let blob = colour_model();
     let px = solid(CAM.0 as usize, CAM.1 as usize, [255, 0, 0]);
-    let mut rig = Rig::new(&blob, "velocity");
-    rig.arm();
-    for _ in 0..20 {
-        rig.step(Some(&px));
-    }
-    assert!(three_vels(&rig.out).iter().any(|v| v.abs() > 0.1));
+    let mut rig = driving_rig(&blob, &px);
     rig.bus.inject_bus_error(BusError::BusOff);
     let r = rig.step(Some(&px));
     assert_eq!(r.state, State::Fault(Fault::Comms(CommsError::BusOff)));
@@ -134,12 +140,7 @@ fn bus_off_and_write_errors_latch_a_comms_fault_and_stop() {
 fn a_failing_receive_latches_a_comms_read_fault_and_stops() {
     let blob = colour_model();
     let px = solid(CAM.0 as usize, CAM.1 as usize, [255, 0, 0]);
-    let mut rig = Rig::new(&blob, "velocity");
-    rig.arm();
-    for _ in 0..20 {
-        rig.step(Some(&px));
-    }
-    assert!(three_vels(&rig.out).iter().any(|v| v.abs() > 0.1));
+    let mut rig = driving_rig(&blob, &px);
     // While reads fail no sync arrives, so the runner waits (it must not spin or drive);
     // another thread ends that wait. The state is what is checked, not how long it took.
     rig.runner.transport_mut().set_rx_fault(true);
