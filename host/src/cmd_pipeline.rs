@@ -44,7 +44,6 @@ use indicatif::{ProgressBar, ProgressStyle};
 use omnidrive_sim::dataset::SamplingMode;
 use omnidrive_sim::eval::{EvalPolicy, EvalReport, episode_seed, evaluate_with_effects};
 use omnidrive_sim::perturb::Perturbation;
-use omnidrive_sim::randomize::Randomization;
 use omnidrive_sim::render::FrameEffects;
 use omnidrive_sim::{EnvConfig, Look, RenderConfig, Renderer, Task};
 
@@ -343,11 +342,8 @@ pub struct PipelineArgs {
     /// Fine-tuning epochs of the DAgger round (≥ 1).
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..))]
     pub dagger_epochs: u32,
-    /// Domain randomisation of every dataset's frames (Randomization::STANDARD: with
-    /// --assets, a share of procedural-look episodes; luminosity, exposure, white balance,
-    /// camera pose, blur, sensor noise, JPEG, distractors). Draws: randomization.json.
-    #[arg(long)]
-    pub randomize: bool,
+    #[command(flatten)]
+    pub randomization: crate::randomize_args::RandomizeArgs,
     /// Base seed of the evaluation episodes (default: --seed). Evaluation episode seeds are
     /// checked to be disjoint from every dataset episode seed.
     #[arg(long)]
@@ -603,9 +599,10 @@ pub fn pipeline(a: &PipelineArgs) -> Result<()> {
     if let Some(s) = eval_seeds.iter().find(|s| training_seeds.iter().any(|(lo, hi)| (*lo..*hi).contains(*s))) {
         bail!("evaluation episode seed {s} (base --eval-seed {eval_seed}) was also used to record a dataset; pick another --eval-seed");
     }
-    if a.randomize {
+    let randomization = a.randomization.resolve()?;
+    if let Some(r) = &randomization {
         let p = a.out.join("randomization.md");
-        std::fs::write(&p, Randomization::STANDARD.to_markdown()).with_context(|| format!("writing {}", p.display()))?;
+        std::fs::write(&p, r.to_markdown()).with_context(|| format!("writing {}", p.display()))?;
     }
     let mut datasets = Vec::new();
     let mut stages = Vec::new();
@@ -625,7 +622,7 @@ pub fn pipeline(a: &PipelineArgs) -> Result<()> {
             seed,
             mode,
             size: a.size,
-            randomize: a.randomize,
+            randomization,
             look: &look,
             resume: a.resume,
             label: format!("stage {n}/3"),
@@ -692,7 +689,7 @@ pub fn pipeline(a: &PipelineArgs) -> Result<()> {
             datasets: &datasets,
             teachers: &teachers,
             look: &look,
-            randomize: a.randomize,
+            randomization,
             size: a.size,
             seed: a.seed,
             loss: &a.loss,
@@ -822,7 +819,7 @@ pub fn pipeline(a: &PipelineArgs) -> Result<()> {
     );
     m.meta.insert("loss".into(), a.loss.clone().into());
     m.meta.insert("norm".into(), a.norm.clone().into());
-    m.meta.insert("randomization".into(), a.randomize.then(|| Randomization::STANDARD.to_json()).into());
+    m.meta.insert("randomization".into(), randomization.map(|r| r.to_json()).into());
     m.meta.insert("eval_seed".into(), eval_seed.into());
     m.meta.insert(
         "training_episode_seeds".into(),

@@ -114,11 +114,8 @@ struct DatasetArgs {
     /// Take the teacher's argmax instead of sampling (on-policy mode).
     #[arg(long)]
     greedy: bool,
-    /// Domain randomisation of the frames (omnidrive_sim::randomize::Randomization::STANDARD:
-    /// look mix, luminosity, exposure, white balance, camera pose, blur, noise, JPEG,
-    /// distractors; the draws go to randomization.json).
-    #[arg(long)]
-    randomize: bool,
+    #[command(flatten)]
+    randomization: crate::randomize_args::RandomizeArgs,
     /// Dataset folder (its name prefixes images_path); must not exist or be empty.
     #[arg(long)]
     out: PathBuf,
@@ -250,7 +247,7 @@ fn dataset(a: &DatasetArgs) -> anyhow::Result<()> {
             Selection::Sample
         },
         short_episodes: a.common.short_episodes,
-        randomization: a.randomize.then_some(Randomization::STANDARD),
+        randomization: a.randomization.resolve()?,
         ..DatasetConfig::new(a.out.clone(), task, a.episodes, a.common.seed)
     };
     let bar = Progress::new(format!("{task} {} {}", a.mode, teacher.name()));

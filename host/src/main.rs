@@ -11,6 +11,7 @@ mod cmd_soak;
 
 mod bus;
 mod machine;
+mod randomize_args;
 mod cmd_flash;
 mod cmd_monitor;
 mod cmd_record;

@@ -23,7 +23,8 @@ pub struct Recording<'a> {
     pub mode: SamplingMode,
     /// Square frame size (the student's input).
     pub size: u32,
-    pub randomize: bool,
+    /// Domain randomisation of the frames (`None`: clean renders).
+    pub randomization: Option<Randomization>,
     pub look: &'a Look,
     /// Reuse the folder when it already holds a dataset.
     pub resume: bool,
@@ -41,7 +42,7 @@ pub fn record(r: &Recording, teacher: &mut dyn Teacher, driver: Option<&mut dyn 
     let mut cfg = DatasetConfig::new(&r.dir, r.task, r.episodes, r.seed);
     cfg.mode = r.mode;
     cfg.render = RenderConfig::new(r.size, r.size);
-    cfg.randomization = r.randomize.then_some(Randomization::STANDARD);
+    cfg.randomization = r.randomization;
     let total = u64::from(r.episodes) * u64::from(EnvConfig::new(r.task).max_steps);
     let pb = dataset_bar(total, &format!("{} {} {}", r.label, r.mode.name(), r.task.name()));
     let mut progress = |done, _| pb.set_position(done);
