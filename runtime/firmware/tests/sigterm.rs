@@ -3,10 +3,8 @@
 
 mod common;
 
-use std::process::{Command, Stdio};
+use std::process::Stdio;
 use std::time::{Duration, Instant};
-
-const BIN: &str = env!("CARGO_BIN_EXE_omnidrive-firmware");
 
 fn wait_exit(child: &mut std::process::Child, limit: Duration) -> std::process::ExitStatus {
     let t0 = Instant::now();
@@ -27,7 +25,7 @@ fn sigterm_zeroes_idles_and_exits_0() {
     let d = common::tmpdir("sigterm");
     let cfg = common::write_setup(&d, "fake", "monotonic");
     let log = d.join("can.log");
-    let mut child = Command::new(BIN)
+    let mut child = common::firmware_command()
         .args([
             "--config",
             cfg.to_str().unwrap(),
@@ -92,7 +90,7 @@ fn socketcan_without_af_can_is_a_clear_error() {
     }
     let d = common::tmpdir("nocan");
     let cfg = common::write_setup(&d, "vcan0", "lockstep");
-    let out = Command::new(BIN)
+    let out = common::firmware_command()
         .args(["--config", cfg.to_str().unwrap()])
         .output()
         .unwrap();
@@ -109,7 +107,7 @@ fn socketcan_without_af_can_is_a_clear_error() {
 fn bad_config_and_check_mode() {
     let d = common::tmpdir("badcfg");
     let cfg = common::write_setup(&d, "fake", "lockstep");
-    let out = Command::new(BIN)
+    let out = common::firmware_command()
         .args(["--config", cfg.to_str().unwrap(), "--check"])
         .output()
         .unwrap();
@@ -125,7 +123,7 @@ fn bad_config_and_check_mode() {
             .unwrap()
             .replacen("deadman_ms = 150", "deadman_ms = 0", 1);
     std::fs::write(&cfg, text).unwrap();
-    let out = Command::new(BIN)
+    let out = common::firmware_command()
         .args(["--config", cfg.to_str().unwrap()])
         .output()
         .unwrap();
@@ -135,6 +133,6 @@ fn bad_config_and_check_mode() {
         err.contains("supervisor.deadman_ms") && err.contains("firmware.toml"),
         "{err}"
     );
-    let out = Command::new(BIN).arg("--help").output().unwrap();
+    let out = common::firmware_command().arg("--help").output().unwrap();
     assert!(String::from_utf8_lossy(&out.stdout).contains("Examples:"));
 }
