@@ -16,7 +16,10 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use clap::Args;
-use omnidrive_firmware::config::Config;
+
+mod arch;
+use arch::Arch;
+use omnidrive_firmware::config::{Config, Features};
 use sha2::{Digest, Sha256};
 use thiserror::Error;
 
@@ -44,6 +47,13 @@ pub const MANIFEST_FILE: &str = "MANIFEST.sha256";
       --model student.odm --config config/firmware.robot.toml
   omnidrive flash --ssh pi@robot.local --target-root / --firmware omnidrive-firmware \\
       --model student.odm --config firmware.toml --dry-run     # print the ssh/scp commands
+  scripts/cross-build aarch64-unknown-linux-gnu               # a Raspberry Pi 4/5 or Jetson
+  omnidrive flash --target aarch64-unknown-linux-gnu --ssh pi@robot.local --target-root / \\
+      --model student.odm --config firmware.toml               # target/aarch64-…/release/omnidrive-firmware
+
+The firmware's ELF machine is checked against the robot's (`uname -m` over ssh; the ELF of
+<root>/bin/sh or another of its programs for a local root) and against --target; a mismatch
+is refused before anything is copied.
 
 Installs into <root>/opt/omnidrive/current (previous bundle kept in current.prev).")]
 pub struct FlashArgs {
@@ -53,9 +63,14 @@ pub struct FlashArgs {
     /// Install over ssh/scp to this `user@host` (the bundle is verified locally first).
     #[arg(long)]
     pub ssh: Option<String>,
-    /// The firmware binary (`omnidrive-firmware`).
-    #[arg(long)]
-    pub firmware: PathBuf,
+    /// The firmware binary (`omnidrive-firmware`); default with --target:
+    /// target/TRIPLE/release/omnidrive-firmware (scripts/cross-build TRIPLE).
+    #[arg(long, required_unless_present = "target")]
+    pub firmware: Option<PathBuf>,
+    /// The robot's Rust target triple, e.g. aarch64-unknown-linux-gnu (Raspberry Pi 4/5,
+    /// Jetson) or x86_64-unknown-linux-gnu: the firmware must be built for it.
+    #[arg(long, value_name = "TRIPLE")]
+    pub target: Option<String>,
     /// The model blob (.odm).
     #[arg(long)]
     pub model: PathBuf,
@@ -104,6 +119,26 @@ pub enum FlashError {
     /// The firmware file is not a Linux executable.
     #[error("{0}: not an ELF executable (give the omnidrive-firmware binary)")]
     NotElf(PathBuf),
+    /// The firmware is built for another CPU than the robot's (or than --target).
+    #[error(
+        "{firmware} is an {built} binary but {robot} is {wanted}: nothing installed. Build it with \
+         `scripts/cross-build {triple}` and flash with `--target {triple}`"
+    )]
+    ArchMismatch {
+        /// The firmware binary.
+        firmware: PathBuf,
+        /// Its ELF machine.
+        built: String,
+        /// What the expectation comes from (the robot, its root, --target).
+        robot: String,
+        /// The expected architecture.
+        wanted: String,
+        /// A target triple for the expected architecture.
+        triple: String,
+    },
+    /// `--target` names a triple whose CPU this tool does not know.
+    #[error("--target {0}: unknown CPU (expected e.g. aarch64-unknown-linux-gnu or x86_64-unknown-linux-gnu)")]
+    UnknownTarget(String),
 }
 
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> FlashError + '_ {
@@ -188,8 +223,10 @@ pub fn stage_bundle(
         hashes.push((name.to_string(), expected));
     }
     write_synced(&stage.join(MANIFEST_FILE), manifest.as_bytes(), 0o644)?;
-    // The staged config, read where the firmware will read it.
-    let cfg = Config::load(&stage.join(CONFIG_FILE))?;
+    // The staged config, read where the firmware will read it and validated for the
+    // firmware being installed (its features, not this tool's: a cross-built robot
+    // firmware may have the V4L2 camera this machine's build lacks, or the reverse).
+    let cfg = Config::load_for(&stage.join(CONFIG_FILE), Features::of_binary(&fw))?;
     if cfg.policy.model != stage.join(MODEL_FILE) {
         return Err(FlashError::ModelPath(cfg.policy.model.clone()));
     }
@@ -309,12 +346,110 @@ pub fn ssh_commands(dest: &str, root: &Path, local_stage: &Path) -> Vec<Vec<Stri
     ]
 }
 
+/// The firmware to install: `--firmware`, or the one `scripts/cross-build TRIPLE` made for
+/// `--target TRIPLE`.
+fn firmware_path(a: &FlashArgs) -> anyhow::Result<PathBuf> {
+    if let Some(p) = &a.firmware {
+        return Ok(p.clone());
+    }
+    let triple = a.target.as_deref().context("give --firmware or --target")?;
+    let dir = std::env::var_os("CARGO_TARGET_DIR").map_or_else(|| PathBuf::from("target"), PathBuf::from);
+    let p = dir.join(triple).join("release").join(FIRMWARE_FILE);
+    anyhow::ensure!(
+        p.is_file(),
+        "{}: no firmware built for {triple}; run `scripts/cross-build {triple}` or give --firmware",
+        p.display()
+    );
+    Ok(p)
+}
+
+/// A target triple for `arch`, for the advice in [`FlashError::ArchMismatch`].
+fn triple_for(arch: Arch) -> &'static str {
+    match arch.to_string().as_str() {
+        "aarch64" => "aarch64-unknown-linux-gnu",
+        "x86_64" => "x86_64-unknown-linux-gnu",
+        "arm (32-bit)" => "armv7-unknown-linux-gnueabihf",
+        _ => "<the robot's target triple>",
+    }
+}
+
+/// Refuses a firmware built for another CPU than `--target` or the robot (its `uname -m`
+/// over ssh, or its root's own programs); prints what was compared.
+fn check_arch(a: &FlashArgs, firmware: &Path) -> anyhow::Result<()> {
+    let bytes = fs::read(firmware).map_err(io(firmware))?;
+    let built = Arch::of_elf(&bytes).ok_or_else(|| FlashError::NotElf(firmware.to_path_buf()))?;
+    let mismatch = |robot: String, wanted: Arch| FlashError::ArchMismatch {
+        firmware: firmware.to_path_buf(),
+        built: built.to_string(),
+        robot,
+        wanted: wanted.to_string(),
+        triple: triple_for(wanted).to_string(),
+    };
+    if let Some(t) = &a.target {
+        let want = Arch::of_triple(t).ok_or_else(|| FlashError::UnknownTarget(t.clone()))?;
+        if want != built {
+            return Err(mismatch(format!("--target {t}"), want).into());
+        }
+    }
+    match &a.ssh {
+        None => match arch::of_root(&a.target_root) {
+            Some((robot, from)) if robot != built => {
+                Err(mismatch(format!("the robot root {} ({})", a.target_root.display(), from.display()), robot).into())
+            }
+            Some((robot, from)) => {
+                println!("architecture: firmware {built}, robot root {robot} ({})", from.display());
+                Ok(())
+            }
+            None => {
+                println!(
+                    "architecture: firmware {built}; {} has no bin/sh, usr/bin/env or sbin/init to compare with{}",
+                    a.target_root.display(),
+                    match &a.target {
+                        Some(t) => format!(" (matches --target {t})"),
+                        None => " (pass --target TRIPLE to state the robot's)".into(),
+                    }
+                );
+                Ok(())
+            }
+        },
+        Some(dest) => {
+            let cmd = ["ssh", dest.as_str(), "uname -m"];
+            let shown: Vec<String> = cmd.iter().map(|s| shell_quote(s)).collect();
+            if a.dry_run {
+                println!("{}   # the firmware is {built}: any other answer is refused", shown.join(" "));
+                return Ok(());
+            }
+            let out = std::process::Command::new(cmd[0])
+                .args(&cmd[1..])
+                .output()
+                .context("running ssh for the robot's `uname -m`")?;
+            anyhow::ensure!(
+                out.status.success(),
+                "`{}` failed ({}): {}",
+                shown.join(" "),
+                out.status,
+                String::from_utf8_lossy(&out.stderr).trim()
+            );
+            let machine = String::from_utf8_lossy(&out.stdout).trim().to_string();
+            let robot = Arch::of_machine(&machine)
+                .with_context(|| format!("the robot {dest} reports `uname -m` = {machine:?}, a CPU this tool does not know"))?;
+            if robot != built {
+                return Err(mismatch(format!("the robot {dest} (uname -m: {machine})"), robot).into());
+            }
+            println!("architecture: firmware {built}, robot {dest} {robot} (uname -m: {machine})");
+            Ok(())
+        }
+    }
+}
+
 /// Runs `omnidrive flash`.
 pub fn flash(a: &FlashArgs) -> anyhow::Result<()> {
+    let firmware = firmware_path(a)?;
+    check_arch(a, &firmware)?;
     match &a.ssh {
         None if a.dry_run => {
             let tmp = std::env::temp_dir().join(format!("omnidrive-flash-{}", std::process::id()));
-            let r = stage_bundle(&tmp, &a.firmware, &a.model, &a.config);
+            let r = stage_bundle(&tmp, &firmware, &a.model, &a.config);
             let _ = fs::remove_dir_all(&tmp);
             let (hashes, crc) = r?;
             println!(
@@ -327,7 +462,7 @@ pub fn flash(a: &FlashArgs) -> anyhow::Result<()> {
             Ok(())
         }
         None => {
-            let inst = install_local(&a.target_root, &a.firmware, &a.model, &a.config)?;
+            let inst = install_local(&a.target_root, &firmware, &a.model, &a.config)?;
             println!(
                 "installed {} (model crc32 {:08x}){}",
                 inst.current.display(),
@@ -346,7 +481,7 @@ pub fn flash(a: &FlashArgs) -> anyhow::Result<()> {
         Some(dest) => {
             let stage =
                 std::env::temp_dir().join(format!("omnidrive-flash-{}", std::process::id()));
-            let (_, crc) = stage_bundle(&stage, &a.firmware, &a.model, &a.config)?;
+            let (_, crc) = stage_bundle(&stage, &firmware, &a.model, &a.config)?;
             println!("bundle verified locally (model crc32 {crc:08x})");
             let cmds = ssh_commands(dest, &a.target_root, &stage);
             let mut result = Ok(());

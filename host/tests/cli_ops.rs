@@ -367,7 +367,10 @@ fn flash_over_ssh_dry_run_prints_the_commands_and_changes_nothing() {
     assert!(out.status.success(), "{}", text(&out.stderr));
     let s = text(&out.stdout);
     let cmds: Vec<&str> = s.lines().filter(|l| l.starts_with("'s")).collect();
-    assert_eq!(cmds.len(), 3, "{s}");
+    assert_eq!(cmds.len(), 4, "{s}");
+    // first the robot's CPU, then the install
+    assert!(cmds[0].starts_with("'ssh' 'pi@robot.local' 'uname -m'") && cmds[0].contains("x86_64"), "{s}");
+    let cmds = &cmds[1..];
     assert!(cmds[0].starts_with("'ssh' 'pi@robot.local'") && cmds[0].contains("mkdir -p"));
     assert!(
         cmds[1].starts_with("'scp'")
@@ -376,6 +379,76 @@ fn flash_over_ssh_dry_run_prints_the_commands_and_changes_nothing() {
     assert!(cmds[1].contains("MANIFEST.sha256") && cmds[1].contains("model.odm"));
     assert!(cmds[2].contains("sha256sum -c") && cmds[2].contains("mv current current.prev"));
     assert!(cmds[2].contains("mv .incoming current"));
+}
+
+/// A 64-byte ELF64 executable header for `machine` (EM_X86_64 62, EM_AARCH64 183): the
+/// part of a root's `bin/sh` that `flash` reads.
+fn elf_header(machine: u16) -> Vec<u8> {
+    let mut h = vec![0u8; 64];
+    h[..4].copy_from_slice(b"\x7fELF");
+    h[4] = 2; // ELFCLASS64
+    h[5] = 1; // little-endian
+    h[6] = 1;
+    h[16..18].copy_from_slice(&2u16.to_le_bytes());
+    h[18..20].copy_from_slice(&machine.to_le_bytes());
+    h[20..24].copy_from_slice(&1u32.to_le_bytes());
+    h[52..54].copy_from_slice(&64u16.to_le_bytes());
+    h
+}
+
+#[test]
+fn flash_refuses_a_firmware_for_another_cpu_than_the_robot_or_target() {
+    let dir = common::tmpdir("cli-flash-arch");
+    let model = dir.join("model.odm");
+    std::fs::write(&model, common::colour_model()).unwrap();
+    let cfg = common::write_config(&dir, 32, 24);
+    let x86_fw = env!("CARGO_BIN_EXE_omnidrive"); // this test's own x86_64 ELF
+    let flash = |root: &Path, extra: &[&str]| {
+        let mut args = vec!["flash", "--target-root", root.to_str().unwrap(), "--model", model.to_str().unwrap()];
+        args.extend_from_slice(&["--config", cfg.to_str().unwrap()]);
+        args.extend_from_slice(extra);
+        omnidrive(&args)
+    };
+    // An aarch64 robot root (a Raspberry Pi SD card): bin/sh -> /usr/bin/dash, an AArch64 ELF.
+    let pi = dir.join("pi-root");
+    std::fs::create_dir_all(pi.join("usr/bin")).unwrap();
+    std::fs::create_dir_all(pi.join("bin")).unwrap();
+    std::fs::write(pi.join("usr/bin/dash"), elf_header(183)).unwrap();
+    std::os::unix::fs::symlink("/usr/bin/dash", pi.join("bin/sh")).unwrap();
+    for extra in [&["--firmware", x86_fw][..], &["--firmware", x86_fw, "--dry-run"][..]] {
+        let out = flash(&pi, extra);
+        let err = text(&out.stderr);
+        assert!(!out.status.success());
+        assert!(err.contains("x86_64 binary") && err.contains("is aarch64"), "{err}");
+        assert!(err.contains("scripts/cross-build aarch64-unknown-linux-gnu"), "{err}");
+        assert!(err.contains("usr/bin/dash"), "names what it compared with: {err}");
+    }
+    assert!(!pi.join("opt").exists(), "nothing may be written on a refusal");
+    // --target that disagrees with the firmware, on a root with nothing to compare
+    let empty = dir.join("empty-root");
+    let out = flash(&empty, &["--firmware", x86_fw, "--target", "aarch64-unknown-linux-gnu"]);
+    let err = text(&out.stderr);
+    assert!(!out.status.success() && err.contains("--target aarch64-unknown-linux-gnu is aarch64"), "{err}");
+    assert!(!empty.join("opt").exists());
+    // --target without a cross-built firmware: where it looked and how to build one
+    let out = Command::new(x86_fw)
+        .args(["flash", "--target-root", empty.to_str().unwrap(), "--target", "aarch64-unknown-linux-gnu"])
+        .args(["--model", model.to_str().unwrap(), "--config", cfg.to_str().unwrap()])
+        .env("CARGO_TARGET_DIR", dir.join("no-builds"))
+        .output()
+        .unwrap();
+    let err = text(&out.stderr);
+    assert!(!out.status.success() && err.contains("run `scripts/cross-build aarch64-unknown-linux-gnu`"), "{err}");
+    let out = flash(&empty, &["--firmware", x86_fw, "--target", "sparc64-sun-solaris"]);
+    assert!(text(&out.stderr).contains("unknown CPU"), "{}", text(&out.stderr));
+    // The same CPU installs, and says what it compared.
+    let pc = dir.join("pc-root");
+    std::fs::create_dir_all(pc.join("bin")).unwrap();
+    std::fs::write(pc.join("bin/sh"), elf_header(62)).unwrap();
+    let out = flash(&pc, &["--firmware", x86_fw, "--target", "x86_64-unknown-linux-gnu"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert!(text(&out.stdout).contains("architecture: firmware x86_64, robot root x86_64"), "{}", text(&out.stdout));
+    assert!(pc.join("opt/omnidrive/current/omnidrive-firmware").is_file());
 }
 
 /// `teleop --keys` in a real pseudo-terminal (util-linux `script` provides it): single

@@ -10,6 +10,8 @@ root=$(cd "$(dirname "$0")/../.." && pwd)
 cd "$root"
 echo "67-v4l2-vm: unit tests with --features v4l2"
 cargo test --locked -q -p omnidrive-firmware --features v4l2 --lib -- frame_source config
+# the V4L2 build carries the marker `omnidrive flash` reads (Features::of_binary)
+cargo test --locked -q -p omnidrive-firmware --features v4l2 --test features
 echo "67-v4l2-vm: building the capture test and the firmware with --features v4l2"
 exe=$(cargo test --locked -p omnidrive-firmware --features v4l2 --test v4l2_vivid --no-run --message-format=json 2>/dev/null \
   | python3 -c 'import json,sys

@@ -369,19 +369,47 @@ pub enum ConfigError {
     },
 }
 
+/// The optional parts a firmware build has, which decide whether a config can run on it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Features {
+    /// The V4L2 camera source (crate feature `v4l2`).
+    pub v4l2: bool,
+}
+
+impl Features {
+    /// This build's.
+    pub const THIS_BUILD: Features = Features { v4l2: v4l2::BUILT };
+
+    /// Those of the firmware binary `bytes` (e.g. one cross-built for the robot, which this
+    /// machine cannot run): read from the marker each feature links in.
+    pub fn of_binary(bytes: &[u8]) -> Features {
+        Features { v4l2: bytes.windows(v4l2::MARKER.len()).any(|w| w == v4l2::MARKER) }
+    }
+}
+
 impl Config {
-    /// Reads, parses and validates `path`.
+    /// Reads, parses and validates `path` for this build.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        Self::load_for(path, Features::THIS_BUILD)
+    }
+
+    /// Reads, parses and validates `path` for a firmware with `features`.
+    pub fn load_for(path: &Path, features: Features) -> Result<Self, ConfigError> {
         let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
             path: path.into(),
             source,
         })?;
-        Self::parse(&text, path)
+        Self::parse_for(&text, path, features)
     }
 
-    /// Parses and validates TOML text; `path` is used in messages and to resolve
-    /// relative paths (relative to the config file's directory).
+    /// Parses and validates TOML text for this build; `path` is used in messages and to
+    /// resolve relative paths (relative to the config file's directory).
     pub fn parse(text: &str, path: &Path) -> Result<Self, ConfigError> {
+        Self::parse_for(text, path, Features::THIS_BUILD)
+    }
+
+    /// [`Config::parse`] for a firmware with `features`.
+    pub fn parse_for(text: &str, path: &Path, features: Features) -> Result<Self, ConfigError> {
         let mut cfg: Config = toml::from_str(text).map_err(|e| ConfigError::Parse {
             path: path.into(),
             message: e.to_string(),
@@ -399,11 +427,11 @@ impl Config {
         if let Some(p) = cfg.frames.replay_dir.as_mut() {
             resolve(p);
         }
-        cfg.validate(path)?;
+        cfg.validate(path, features)?;
         Ok(cfg)
     }
 
-    fn validate(&self, path: &Path) -> Result<(), ConfigError> {
+    fn validate(&self, path: &Path, features: Features) -> Result<(), ConfigError> {
         let bad = |field: &str, reason: String| ConfigError::Invalid {
             path: path.into(),
             field: field.into(),
@@ -524,7 +552,7 @@ impl Config {
                     "required when frames.source = \"replay\"".into(),
                 ));
             }
-            FrameSourceKind::V4l2 if !v4l2::BUILT => {
+            FrameSourceKind::V4l2 if !features.v4l2 => {
                 return Err(bad(
                     "frames.source",
                     "\"v4l2\" is not built into this firmware: rebuild it with `cargo build -p omnidrive-firmware --features v4l2` (needs libclang-dev, see docs/camera.md), or use \"socket\", \"replay\" or \"none\"".into(),
@@ -766,6 +794,9 @@ mod tests {
             assert!(err.contains("frames.source") && err.contains("--features v4l2"), "{err}");
             ROBOT.replacen("source = \"v4l2\"", "source = \"none\"", 1)
         };
+        // validated for a firmware built with the camera, it is fine whatever this build has
+        let with_camera = Config::parse_for(ROBOT, Path::new("/etc/omnidrive/firmware.toml"), Features { v4l2: true });
+        assert_eq!(with_camera.unwrap().frames.source, FrameSourceKind::V4l2);
         let c = parse(&text).unwrap();
         assert_eq!((c.can.interface.as_str(), c.clock.mode), ("can0", ClockMode::Monotonic));
         let s = c.supervisor_config();

@@ -35,6 +35,15 @@ pub const DEFAULT_DEVICE: &str = "/dev/video0";
 /// Whether this build has the V4L2 source (crate feature `v4l2`).
 pub const BUILT: bool = cfg!(feature = "v4l2");
 
+const MARKER_BYTES: [u8; 35] = *b"omnidrive-firmware built with: v4l2";
+/// Bytes that a firmware binary built with the V4L2 source carries (and one without it
+/// does not), so a tool holding only the file — `omnidrive flash` — can tell whether a
+/// config with `frames.source = "v4l2"` will run on it ([`crate::config::Features`]).
+pub const MARKER: &[u8] = &MARKER_BYTES;
+#[cfg(feature = "v4l2")]
+#[used]
+static BUILT_WITH_V4L2: [u8; 35] = MARKER_BYTES;
+
 /// What went wrong with the camera.
 #[derive(Debug, Error)]
 pub enum V4l2Error {

@@ -5,28 +5,9 @@
 pub mod counting;
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 use omnidrive_runtime::format::write::encode_blob;
 use omnidrive_runtime::format::*;
-
-/// A command that starts the firmware binary built for this test. Under
-/// `OMNIDRIVE_TEST_RUNNER` (e.g. `qemu-aarch64 -L /usr/aarch64-linux-gnu`, set by
-/// scripts/test.d/18-aarch64.sh) it starts through that emulator: cargo runs the test
-/// binary through its `runner`, but a child process of another architecture needs one too
-/// (this host has no binfmt_misc to do it).
-pub fn firmware_command() -> Command {
-    let bin = env!("CARGO_BIN_EXE_omnidrive-firmware");
-    match std::env::var("OMNIDRIVE_TEST_RUNNER") {
-        Ok(runner) if !runner.trim().is_empty() => {
-            let mut words = runner.split_whitespace();
-            let mut c = Command::new(words.next().expect("non-empty runner"));
-            c.args(words).arg(bin);
-            c
-        }
-        _ => Command::new(bin),
-    }
-}
 
 /// A 2×2 RGB model whose action is the dominant colour: red → 0 (+x), green → 1 (−x),
 /// blue → 2 (+y), black → 3 (−y). Flatten(CHW) + Dense 12→4; any camera size is
