@@ -8,7 +8,7 @@ use common::{Net, Rng, discorl_net, pool2d};
 use omnidrive_runtime::format::*;
 use omnidrive_runtime::{Isa, Model, RunError};
 
-const ISAS: [Isa; 3] = [Isa::Portable, Isa::Avx2Fma, Isa::Avx512];
+const ISAS: [Isa; 4] = Isa::ALL;
 
 fn close(got: &[f32], want: &[f64], what: &str) {
     assert_eq!(got.len(), want.len(), "{what}: length");
@@ -317,4 +317,17 @@ fn run_consumes_its_input_so_a_rerun_needs_a_refill() {
     model.input_mut(&mut arena).unwrap().copy_from_slice(&input);
     let refilled = model.run(&mut arena).unwrap().logits().to_vec();
     assert_eq!(first, refilled, "same input, same logits");
+}
+
+/// The SIMD kernels of this architecture are among those the tests above run (on aarch64
+/// under qemu-aarch64 in CI: NEON; on x86_64 the AVX ones where the CPU has them), so a
+/// dispatch bug cannot hide behind the portable fallback.
+#[test]
+fn the_architectures_own_kernels_are_the_ones_detected() {
+    if cfg!(target_arch = "aarch64") {
+        assert!(Isa::Neon.available() && Isa::detect() == Isa::Neon, "{:?}", Isa::detect());
+    } else {
+        assert!(!Isa::Neon.available());
+    }
+    assert!(Isa::Portable.available());
 }

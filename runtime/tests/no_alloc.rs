@@ -54,7 +54,7 @@ fn load_preprocess_and_run_allocate_nothing() {
     let n = allocations(|| {
         let model = Model::load(&blob).expect("valid blob");
         let frame = Frame::rgb8(&frame_bytes, 640, 480);
-        for isa in [Isa::Portable, Isa::Avx2Fma, Isa::Avx512] {
+        for isa in Isa::ALL {
             if isa.available() {
                 model.preprocess(&frame, &mut arena).expect("frame ok");
                 out = Some(model.run_with_isa(isa, &mut arena).expect("runs"));

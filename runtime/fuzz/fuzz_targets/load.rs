@@ -26,7 +26,7 @@ fn exercise(blob: &[u8]) {
     let spec = model.header().input_spec;
     let frame_bytes = vec![77u8; 3 * 9 * 7];
     let mut arena = vec![0.0f32; model.required_arena_len()];
-    for isa in [Isa::Portable, Isa::Avx2Fma, Isa::Avx512] {
+    for isa in Isa::ALL {
         if !isa.available() {
             continue;
         }

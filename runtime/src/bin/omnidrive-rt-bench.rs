@@ -2,7 +2,7 @@
 //! measured FMA peak. With no arguments it benchmarks synthetic DisCoRL-shaped students at
 //! 224×224 and 64×64; otherwise each argument is a `.odm` blob path.
 //!
-//! `cargo run --release -p omnidrive-runtime --features std --bin omnidrive-rt-bench -- [--repeats N] [--isa avx512|avx2|portable] [--profile] [blob.odm ...]`
+//! `cargo run --release -p omnidrive-runtime --features std --bin omnidrive-rt-bench -- [--repeats N] [--isa avx512|avx2|neon|portable] [--profile] [blob.odm ...]`
 
 use omnidrive_runtime::bench::{
     bench_blob, bench_preprocess, discorl_blob, fma_peak_gflops, thread_cpu_ns,
@@ -21,8 +21,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         only = Some(match args.get(i + 1).map(String::as_str) {
             Some("avx512") => Isa::Avx512,
             Some("avx2") => Isa::Avx2Fma,
+            Some("neon") => Isa::Neon,
             Some("portable") => Isa::Portable,
-            _ => return Err("--isa takes avx512, avx2 or portable".into()),
+            _ => return Err("--isa takes avx512, avx2, neon or portable".into()),
         });
         args.drain(i..i + 2);
     }
@@ -39,7 +40,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             std::fs::read(path).map_err(|e| format!("{path}: {e}"))?,
         ));
     }
-    let isas: Vec<Isa> = [Isa::Avx512, Isa::Avx2Fma, Isa::Portable]
+    let isas: Vec<Isa> = Isa::ALL
         .into_iter()
         .filter(|i| i.available() && only.is_none_or(|o| o == *i))
         .collect();

@@ -10,16 +10,20 @@ pub enum Isa {
     Avx2Fma,
     /// x86_64 AVX-512F, 16 lanes.
     Avx512,
+    /// aarch64 Advanced SIMD (NEON), 4 lanes with fused multiply-add: every aarch64 CPU
+    /// (Raspberry Pi 4/5's Cortex-A72/A76, Jetson's Carmel/A78AE) has it.
+    Neon,
 }
 
 impl Isa {
+    /// Every ISA, fastest first (tests, benchmarks and fuzzers iterate over the
+    /// [`available`](Isa::available) ones).
+    pub const ALL: [Isa; 4] = [Isa::Avx512, Isa::Avx2Fma, Isa::Neon, Isa::Portable];
+
     /// The best ISA this CPU supports: detected at run time with `std`, otherwise whatever
     /// the compile target enables (`-C target-feature`), else [`Isa::Portable`].
     pub fn detect() -> Isa {
-        [Isa::Avx512, Isa::Avx2Fma]
-            .into_iter()
-            .find(|i| i.available())
-            .unwrap_or(Isa::Portable)
+        Isa::ALL.into_iter().find(|i| i.available()).unwrap_or(Isa::Portable)
     }
 
     /// Whether this CPU can run kernels for `self`.
@@ -37,7 +41,12 @@ impl Isa {
             #[cfg(all(target_arch = "x86_64", not(feature = "std")))]
             Isa::Avx512 => cfg!(target_feature = "avx512f"),
             #[cfg(not(target_arch = "x86_64"))]
-            _ => false,
+            Isa::Avx2Fma | Isa::Avx512 => false,
+            // NEON is part of the aarch64 baseline (the target enables it by default).
+            #[cfg(target_arch = "aarch64")]
+            Isa::Neon => cfg!(target_feature = "neon"),
+            #[cfg(not(target_arch = "aarch64"))]
+            Isa::Neon => false,
         }
     }
 }

@@ -50,6 +50,29 @@ mod x86 {
     }
 }
 
+/// NEON: 6 px × 4 vectors of 4 channels = 24 of the 32 v-registers as accumulators, as
+/// the AVX-512 blocking (the weights of one step take 4 more, the broadcast input one).
+#[cfg(target_arch = "aarch64")]
+mod arm {
+    use super::conv::{ConvGeom, conv2d_generic};
+    use super::pool::PoolGeom;
+    use super::simd::Neon;
+
+    #[target_feature(enable = "neon")]
+    pub(super) unsafe fn conv_neon(
+        g: &ConvGeom,
+        input: &[f32],
+        w: &[f32],
+        bias: Option<&[f32]>,
+        relu: bool,
+        pool: Option<(&PoolGeom, &mut [f32])>,
+        out: &mut [f32],
+    ) {
+        // SAFETY: forwarded contract of `conv2d_generic`; aarch64 CPUs have NEON.
+        unsafe { conv2d_generic::<Neon, 6, 4, 4>(g, input, w, bias, relu, pool, out) }
+    }
+}
+
 /// A slice was shorter than its geometry needs (cannot happen for a validated model).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(crate) struct LengthError;
@@ -108,8 +131,11 @@ pub(crate) fn conv2d(
         #[cfg(target_arch = "x86_64")]
         // SAFETY: as above, AVX2 + FMA confirmed.
         Isa::Avx2Fma => unsafe { x86::conv_avx2(g, input, w, bias, relu, pool, out) },
-        #[cfg(not(target_arch = "x86_64"))]
-        _ => unsafe { conv2d_generic::<Portable, 4, 2, 4>(g, input, w, bias, relu, pool, out) },
+        #[cfg(target_arch = "aarch64")]
+        // SAFETY: as above, `isa.available()` confirmed NEON.
+        Isa::Neon => unsafe { arm::conv_neon(g, input, w, bias, relu, pool, out) },
+        // `isa.available()` is false for the others on this architecture (returned above).
+        _ => return Err(LengthError),
     }
     Ok(())
 }

@@ -96,6 +96,51 @@ impl Simd for Portable {
 
 #[cfg(target_arch = "x86_64")]
 pub(crate) use x86::{Avx2, Avx512};
+#[cfg(target_arch = "aarch64")]
+pub(crate) use arm::Neon;
+
+#[cfg(target_arch = "aarch64")]
+mod arm {
+    use super::Simd;
+    use core::arch::aarch64::*;
+
+    /// aarch64 NEON, 4 lanes. Only used inside `#[target_feature(enable = "neon")]` code.
+    /// `max` is `vmaxq_f32`, which returns NaN when either lane is NaN (the portable and
+    /// x86 kernels return the second operand); finite inputs give identical results.
+    pub(crate) struct Neon;
+
+    // SAFETY (all intrinsic calls below): reached only from `neon` target-feature code on
+    // an aarch64 CPU (NEON is baseline there); pointer validity is the caller's contract
+    // as documented on the trait.
+    impl Simd for Neon {
+        type V = float32x4_t;
+        const LANES: usize = 4;
+        #[inline(always)]
+        unsafe fn zero() -> float32x4_t {
+            unsafe { vdupq_n_f32(0.0) }
+        }
+        #[inline(always)]
+        unsafe fn splat(x: f32) -> float32x4_t {
+            unsafe { vdupq_n_f32(x) }
+        }
+        #[inline(always)]
+        unsafe fn load(p: *const f32) -> float32x4_t {
+            unsafe { vld1q_f32(p) }
+        }
+        #[inline(always)]
+        unsafe fn store(p: *mut f32, v: float32x4_t) {
+            unsafe { vst1q_f32(p, v) }
+        }
+        #[inline(always)]
+        unsafe fn fma(a: float32x4_t, b: float32x4_t, c: float32x4_t) -> float32x4_t {
+            unsafe { vfmaq_f32(c, a, b) }
+        }
+        #[inline(always)]
+        unsafe fn max(a: float32x4_t, b: float32x4_t) -> float32x4_t {
+            unsafe { vmaxq_f32(a, b) }
+        }
+    }
+}
 
 #[cfg(target_arch = "x86_64")]
 mod x86 {
