@@ -1,0 +1,131 @@
+"""Writes arm.json + arm.md from scripts/arm-check's work folder; exit 1 on a parity failure.
+
+Usage: arm_report.py WORK REFERENCE_IO.npz OUT
+"""
+import json
+import platform
+import sys
+from pathlib import Path
+
+import numpy as np
+
+REL, ABS = 1e-4, 1e-3  # onnx/tests/parity.rs
+STUDENT_REL = 1e-4  # the bundled student vs the host: max |Δ| / max |logit|
+# Cortex-A72 (Raspberry Pi 4) and Cortex-A76 (Raspberry Pi 5): two 128-bit FP/ASIMD pipes
+# that each retire one 4-lane FMLA per cycle, and the decode width (Arm's software
+# optimisation guides for both cores).
+CORES = [
+    {"board": "Raspberry Pi 4 (Cortex-A72, 1.5 GHz)", "ghz": 1.5, "fma_pipes": 2, "width": 3},
+    {"board": "Raspberry Pi 5 (Cortex-A76, 2.4 GHz)", "ghz": 2.4, "fma_pipes": 2, "width": 4},
+]
+
+
+def jsonl(p):
+    return [json.loads(l) for l in p.read_text().splitlines() if l.strip()]
+
+
+def cpu():
+    try:
+        for line in open("/proc/cpuinfo"):
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.machine()
+
+
+def main(work, npz_path, out):
+    npz = np.load(npz_path)
+    failures, parity = [], []
+    for norm in ("raw255", "imagenet"):
+        want = npz[f"logits_{norm}_transposed"].astype(np.float64)
+        for isa in ("neon", "portable"):
+            got = np.array([r["logits"] for r in jsonl(work / f"discorl_{norm}_{isa}.jsonl")], dtype=np.float64)
+            err = np.abs(got - want)
+            ok = got.shape == want.shape and bool(np.all(err <= np.maximum(ABS, REL * np.abs(want))))
+            agree = float(np.mean(got.argmax(1) == want.argmax(1))) if got.shape == want.shape else 0.0
+            parity.append({"model": f"DisCoRL 224x224 ({norm})", "isa": isa, "frames": len(got),
+                           "max_abs": float(err.max()), "max_rel": float((err / np.maximum(np.abs(want), 1e-12)).max()),
+                           "within_tolerance": ok, "argmax_agreement": agree})
+            if not ok or agree != 1.0:
+                failures.append(f"DisCoRL {norm} {isa}: max |Δ| {err.max():.2e} (tolerance max({ABS}, {REL}·|want|)), argmax agreement {agree:.2f}")
+    host = np.array([r["logits"] for r in jsonl(work / "student_host.jsonl")], dtype=np.float64)
+    for isa in ("neon", "portable"):
+        got = np.array([r["logits"] for r in jsonl(work / f"student_{isa}.jsonl")], dtype=np.float64)
+        rel = float((np.abs(got - host).max(1) / np.abs(host).max(1)).max())
+        agree = float(np.mean(got.argmax(1) == host.argmax(1)))
+        parity.append({"model": "bundled student 64x64 (docs/sim frames)", "isa": isa, "frames": len(got),
+                       "reference": "the x86 host's kernels", "max_rel": rel, "argmax_agreement": agree,
+                       "within_tolerance": rel <= STUDENT_REL})
+        if rel > STUDENT_REL or agree != 1.0:
+            failures.append(f"bundled student {isa}: max |Δ|/max|logit| {rel:.2e} vs the host, argmax agreement {agree:.2f}")
+    cost = []
+    for model in ("student", "discorl"):
+        if not (work / f"icount_{model}_neon_1.json").exists():
+            continue
+        macs = int((work / f"macs_{model}").read_text())
+        row = {"model": {"student": "bundled student 64x64", "discorl": "DisCoRL 224x224"}[model], "macs": macs}
+        for isa in ("neon", "portable"):
+            a = json.loads((work / f"icount_{model}_{isa}_1.json").read_text())
+            b = json.loads((work / f"icount_{model}_{isa}_3.json").read_text())
+            row[isa] = {"instructions": (b["instructions"] - a["instructions"]) // 2, "fmla": (b["fmla"] - a["fmla"]) // 2}
+        row["portable_over_neon"] = row["portable"]["instructions"] / row["neon"]["instructions"]
+        row["estimates"] = []
+        for c in CORES:
+            n = row["neon"]
+            fma_bound = n["fmla"] / c["fma_pipes"]
+            issue_bound = n["instructions"] / c["width"]
+            peak_bound = 2 * macs / (8 * c["fma_pipes"])  # FLOP per cycle: 2 pipes × 4 lanes × 2
+            cycles = max(fma_bound, issue_bound, peak_bound)
+            row["estimates"].append({"board": c["board"], "cycles_lower_bound": cycles, "ms_lower_bound": cycles / (c["ghz"] * 1e6),
+                                     "bound_by": max((fma_bound, "FMA pipes"), (issue_bound, "instruction issue"), (peak_bound, "FLOP peak"))[1]})
+        cost.append(row)
+    report = {
+        "target": "aarch64-unknown-linux-gnu under qemu-aarch64 (user mode)",
+        "qemu": (work / "qemu.version").read_text().strip(),
+        "rustc": (work / "rustc.version").read_text().strip(),
+        "host": f"{platform.machine()}, {cpu()}",
+        "parity": parity,
+        "cost": cost,
+        "failures": failures,
+    }
+    (out / "arm.json").write_text(json.dumps(report, indent=2) + "\n")
+    md = ["# The runtime on aarch64 (NEON and portable kernels)", "",
+          f"Generated by `scripts/arm-check{' --icount' if cost else ''}` ({report['rustc']}; {report['qemu']}; host {report['host']}). "
+          "No ARM hardware was used: every aarch64 number comes from user-mode emulation.", "",
+          "## Parity", "",
+          "| model | kernels | frames | reference | max abs error | max rel error | within tolerance | argmax agreement |",
+          "|---|---|---:|---|---:|---:|---|---:|"]
+    for p in parity:
+        refname = p.get("reference", "reference_io.npz logits")
+        md.append(f"| {p['model']} | {p['isa']} | {p['frames']} | {refname} | {('%.2e' % p['max_abs']) if 'max_abs' in p else '–'} | {p['max_rel']:.2e} | {'yes' if p['within_tolerance'] else '**no**'} | {p['argmax_agreement']:.2f} |")
+    md += ["", f"Tolerances: DisCoRL |Δ| ≤ max({ABS}, {REL}·|want|) per logit (as onnx/tests/parity.rs); the bundled student max |Δ| / max |logit| ≤ {STUDENT_REL} against the x86 host's kernels (the max abs column is not computed there).", ""]
+    if cost:
+        md += ["## Instructions per inference (guest instructions retired under QEMU)", "",
+               "| model | MACs | NEON instructions | NEON FMLA (4-lane) | portable instructions | portable / NEON |",
+               "|---|---:|---:|---:|---:|---:|"]
+        for r in cost:
+            md.append(f"| {r['model']} | {r['macs']:,} | {r['neon']['instructions']:,} | {r['neon']['fmla']:,} | {r['portable']['instructions']:,} | {r['portable_over_neon']:.2f}× |")
+        md += ["", "Counted from QEMU's own logs (`-d in_asm,exec,nochain`, scripts/lib/qemu_icount.py): per inference = "
+               "(count with 3 runs − count with 1 run) / 2, so loading, preprocessing and start-up cancel out.", "",
+               "## Latency estimate on a Raspberry Pi (an estimate, not a measurement)", "",
+               "| model | board | lower bound | bound by |", "|---|---|---:|---|"]
+        for r in cost:
+            for e in r["estimates"]:
+                md.append(f"| {r['model']} | {e['board']} | {e['ms_lower_bound']:.2f} ms | {e['bound_by']} |")
+        md += ["", "Cycles ≥ max(NEON FMLAs / 2 FMA pipes, NEON instructions / decode width (3 on the A72, 4 on the A76), "
+               "2·MACs / 16 FLOP per cycle), one core, at the nominal clock. Cache misses, dependency stalls and the "
+               "preprocessing of the camera frame come on top, so the real latency is higher; measure it on the board "
+               "with `omnidrive-rt-bench --isa neon`.", ""]
+    if failures:
+        md += ["## Failures", ""] + [f"- {f}" for f in failures] + [""]
+    (out / "arm.md").write_text("\n".join(md))
+    print("\n".join(md))
+    if failures:
+        print("arm-check: FAILED:\n  " + "\n  ".join(failures))
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(Path(sys.argv[1]), Path(sys.argv[2]), Path(sys.argv[3])))
