@@ -22,3 +22,19 @@ trap 'rm -rf "$out"' EXIT
 scripts/arm-check "$out"
 # Debug, so that the binaries share the dependencies the tests just built.
 scripts/cross-build "$triple" --debug
+
+# The aarch64 CLI under qemu-aarch64 runs the in-process HIL (the firmware's Runner and
+# control loop on the in-process CAN bus, lockstep virtual time): two fault scenarios and
+# one short demo episode of the bundled student, results equal to the x86 CLI's. (The
+# aarch64 firmware on vcan0 cannot run under qemu-user: docs/arm/README.md says why.)
+cargo build -q --locked -p omnidrive-host --bin omnidrive
+arm=("qemu-aarch64" -L /usr/aarch64-linux-gnu "$CARGO_TARGET_DIR/$triple/debug/omnidrive")
+x86=("$CARGO_TARGET_DIR/debug/omnidrive")
+for who in arm x86; do
+  declare -n cli=$who
+  "${cli[@]}" hil --scenarios host-estop,heartbeat-loss --episodes 0 --out "$out/hil-$who" --json "$out/hil-$who.json" > "$out/hil-$who.log" 2>&1 \
+    || { cat "$out/hil-$who.log"; echo "18-aarch64: the $who CLI's HIL scenarios failed"; exit 1; }
+  "${cli[@]}" demo --episodes 1 --tasks TE --steps 60 --out "$out/demo-$who" --json "$out/demo-$who.json" > "$out/demo-$who.log" 2>&1 \
+    || { cat "$out/demo-$who.log"; echo "18-aarch64: the $who CLI's demo failed"; exit 1; }
+done
+python3 scripts/lib/compare_hil.py "$out/hil-arm.json" "$out/hil-x86.json" "$out/demo-arm.json" "$out/demo-x86.json"

@@ -2,27 +2,10 @@
 //! `--can-log` candump log); clear errors for bad configs and missing SocketCAN.
 
 mod common;
+mod firmware_bin;
 
-use std::process::{Command, Stdio};
+use std::process::Stdio;
 use std::time::{Duration, Instant};
-
-/// A command that starts the firmware binary built for this test. Under
-/// `OMNIDRIVE_TEST_RUNNER` (e.g. `qemu-aarch64 -L /usr/aarch64-linux-gnu`, set by
-/// scripts/test.d/18-aarch64.sh) it starts through that emulator: cargo runs the test
-/// binary through its `runner`, but a child process of another architecture needs one too
-/// (this host has no binfmt_misc to do it).
-pub fn firmware_command() -> Command {
-    let bin = env!("CARGO_BIN_EXE_omnidrive-firmware");
-    match std::env::var("OMNIDRIVE_TEST_RUNNER") {
-        Ok(runner) if !runner.trim().is_empty() => {
-            let mut words = runner.split_whitespace();
-            let mut c = Command::new(words.next().expect("non-empty runner"));
-            c.args(words).arg(bin);
-            c
-        }
-        _ => Command::new(bin),
-    }
-}
 
 fn wait_exit(child: &mut std::process::Child, limit: Duration) -> std::process::ExitStatus {
     let t0 = Instant::now();
@@ -43,7 +26,7 @@ fn sigterm_zeroes_idles_and_exits_0() {
     let d = common::tmpdir("sigterm");
     let cfg = common::write_setup(&d, "fake", "monotonic");
     let log = d.join("can.log");
-    let mut child = firmware_command()
+    let mut child = firmware_bin::command()
         .args([
             "--config",
             cfg.to_str().unwrap(),
@@ -108,7 +91,7 @@ fn socketcan_without_af_can_is_a_clear_error() {
     }
     let d = common::tmpdir("nocan");
     let cfg = common::write_setup(&d, "vcan0", "lockstep");
-    let out = firmware_command()
+    let out = firmware_bin::command()
         .args(["--config", cfg.to_str().unwrap()])
         .output()
         .unwrap();
@@ -125,7 +108,7 @@ fn socketcan_without_af_can_is_a_clear_error() {
 fn bad_config_and_check_mode() {
     let d = common::tmpdir("badcfg");
     let cfg = common::write_setup(&d, "fake", "lockstep");
-    let out = firmware_command()
+    let out = firmware_bin::command()
         .args(["--config", cfg.to_str().unwrap(), "--check"])
         .output()
         .unwrap();
@@ -141,7 +124,7 @@ fn bad_config_and_check_mode() {
             .unwrap()
             .replacen("deadman_ms = 150", "deadman_ms = 0", 1);
     std::fs::write(&cfg, text).unwrap();
-    let out = firmware_command()
+    let out = firmware_bin::command()
         .args(["--config", cfg.to_str().unwrap()])
         .output()
         .unwrap();
@@ -151,6 +134,6 @@ fn bad_config_and_check_mode() {
         err.contains("supervisor.deadman_ms") && err.contains("firmware.toml"),
         "{err}"
     );
-    let out = firmware_command().arg("--help").output().unwrap();
+    let out = firmware_bin::command().arg("--help").output().unwrap();
     assert!(String::from_utf8_lossy(&out.stdout).contains("Examples:"));
 }

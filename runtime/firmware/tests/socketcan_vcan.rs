@@ -4,8 +4,9 @@
 //! (`tests/vm/run-in-vm TEST_BINARY --ignored`); there, no AF_CAN or no vcan0 is a failure.
 
 mod common;
+mod firmware_bin;
 
-use std::process::{Command, Stdio};
+use std::process::Stdio;
 use std::time::{Duration, Instant};
 
 use embedded_can::{ExtendedId, Frame, StandardId};
@@ -87,7 +88,7 @@ fn firmware_binary_on_vcan0_reports_and_stops_on_sigterm() {
     let (_unused, mut bus) = open_pair();
     let d = common::tmpdir("vcan-bin");
     let cfg = common::write_setup(&d, "vcan0", "monotonic");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_omnidrive-firmware"))
+    let mut child = firmware_bin::command()
         .args(["--config", cfg.to_str().unwrap()])
         .stdout(Stdio::null())
         .stderr(Stdio::inherit())
