@@ -15,7 +15,7 @@ cd "$root"
 export CARGO_TARGET_DIR=${CARGO_TARGET_DIR:-$root/target}
 triple=aarch64-unknown-linux-gnu
 
-OMNIDRIVE_TEST_RUNNER="qemu-aarch64 -L /usr/aarch64-linux-gnu" \
+OMNIDRIVE_TEST_RUNNER=qemu-aarch64 timeout 1800 \
   cargo test --locked --target "$triple" -p omnidrive-wheel-control -p omnidrive-runtime -p omnidrive-firmware
 out=$(mktemp -d)
 trap 'rm -rf "$out"' EXIT
@@ -28,7 +28,7 @@ scripts/cross-build "$triple" --debug
 # one short demo episode of the bundled student, results equal to the x86 CLI's. (The
 # aarch64 firmware on vcan0 cannot run under qemu-user: docs/arm/README.md says why.)
 cargo build -q --locked -p omnidrive-host --bin omnidrive
-arm=("qemu-aarch64" -L /usr/aarch64-linux-gnu "$CARGO_TARGET_DIR/$triple/debug/omnidrive")
+arm=(qemu-aarch64 "$CARGO_TARGET_DIR/$triple/debug/omnidrive")
 x86=("$CARGO_TARGET_DIR/debug/omnidrive")
 for who in arm x86; do
   declare -n cli=$who

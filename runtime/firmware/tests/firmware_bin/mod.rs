@@ -2,7 +2,7 @@
 use std::process::Command;
 
 /// A command that starts the firmware binary built for this test. Under
-/// `OMNIDRIVE_TEST_RUNNER` (e.g. `qemu-aarch64 -L /usr/aarch64-linux-gnu`, set by
+/// `OMNIDRIVE_TEST_RUNNER` (e.g. `qemu-aarch64`, set by
 /// scripts/test.d/18-aarch64.sh and 65-firmware-vcan.sh) it starts through that emulator: cargo runs the test
 /// binary through its `runner`, but a child process of another architecture needs one too
 /// (this host has no binfmt_misc to do it).
