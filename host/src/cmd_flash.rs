@@ -364,15 +364,6 @@ fn firmware_path(a: &FlashArgs) -> anyhow::Result<PathBuf> {
 }
 
 /// A target triple for `arch`, for the advice in [`FlashError::ArchMismatch`].
-fn triple_for(arch: Arch) -> &'static str {
-    match arch.to_string().as_str() {
-        "aarch64" => "aarch64-unknown-linux-gnu",
-        "x86_64" => "x86_64-unknown-linux-gnu",
-        "arm (32-bit)" => "armv7-unknown-linux-gnueabihf",
-        _ => "<the robot's target triple>",
-    }
-}
-
 /// Refuses a firmware built for another CPU than `--target` or the robot (its `uname -m`
 /// over ssh, or its root's own programs); prints what was compared.
 fn check_arch(a: &FlashArgs, firmware: &Path) -> anyhow::Result<()> {
@@ -383,7 +374,7 @@ fn check_arch(a: &FlashArgs, firmware: &Path) -> anyhow::Result<()> {
         built: built.to_string(),
         robot,
         wanted: wanted.to_string(),
-        triple: triple_for(wanted).to_string(),
+        triple: wanted.linux_triple().unwrap_or("<the robot's target triple>").to_string(),
     };
     if let Some(t) = &a.target {
         let want = Arch::of_triple(t).ok_or_else(|| FlashError::UnknownTarget(t.clone()))?;

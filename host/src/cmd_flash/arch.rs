@@ -38,6 +38,20 @@ impl Arch {
         };
         Some(Arch(a))
     }
+
+    /// The Rust target triple to build a Linux binary for this CPU with (what the
+    /// refusal message tells the user to pass to `scripts/cross-build`), or `None` for a
+    /// CPU omnidrive has no Linux target for.
+    pub fn linux_triple(self) -> Option<&'static str> {
+        match self.0 {
+            Architecture::X86_64 => Some("x86_64-unknown-linux-gnu"),
+            Architecture::Aarch64 => Some("aarch64-unknown-linux-gnu"),
+            Architecture::Arm => Some("armv7-unknown-linux-gnueabihf"),
+            Architecture::I386 => Some("i686-unknown-linux-gnu"),
+            Architecture::Riscv64 => Some("riscv64gc-unknown-linux-gnu"),
+            _ => None,
+        }
+    }
 }
 
 impl fmt::Display for Arch {
@@ -119,6 +133,10 @@ pub(crate) mod tests {
         assert_eq!(aarch64.to_string(), "aarch64");
         assert_eq!(Arch::of_elf(b"#!/bin/sh\n"), None);
         assert_eq!(Arch::of_machine("sparc64"), None);
+        // The triple a refusal suggests maps back to the same CPU.
+        for a in [aarch64, x86, Arch::of_machine("armv7l").unwrap(), Arch::of_machine("i686").unwrap()] {
+            assert_eq!(Arch::of_triple(a.linux_triple().unwrap()), Some(a), "{a}");
+        }
     }
 
     #[test]
