@@ -363,7 +363,6 @@ fn firmware_path(a: &FlashArgs) -> anyhow::Result<PathBuf> {
     Ok(p)
 }
 
-/// A target triple for `arch`, for the advice in [`FlashError::ArchMismatch`].
 /// Refuses a firmware built for another CPU than `--target` or the robot (its `uname -m`
 /// over ssh, or its root's own programs); prints what was compared.
 fn check_arch(a: &FlashArgs, firmware: &Path) -> anyhow::Result<()> {
