@@ -29,10 +29,11 @@ else
 fi
 
 echo "--- cargo test: compile + runtime parity (DisCoRL + generated student)"
-# tract parity (default on): `--features tract` in the test profile, sharing suite 10's
-# debug build of everything else; tract's own crates build at opt-level 1 without debug
-# info (Cargo.toml), since only their answers are compared, not their speed. A release
-# build of tract took 7-17 min cold on two cores. OMNIDRIVE_TRACT=0 skips it.
+# tract parity (default on): `--features tract` in the test profile, reusing what suite 10
+# built (crates whose features tract changes are rebuilt); tract's own crates build at
+# opt-level 1 without debug info (Cargo.toml), since only their answers are compared, not
+# their speed (a release build of tract alone is a 7-17 min cold build on two cores).
+# OMNIDRIVE_TRACT=0 skips it.
 if [ "${OMNIDRIVE_TRACT:-1}" = 1 ]; then
   extra=(--features tract)
 else
