@@ -7,6 +7,8 @@ import platform
 import sys
 from pathlib import Path
 
+from report_common import cpu, finish
+
 import numpy as np
 
 REL, ABS = 1e-4, 1e-3  # onnx/tests/parity.rs
@@ -23,15 +25,6 @@ CORES = [
 def jsonl(p):
     return [json.loads(l) for l in p.read_text().splitlines() if l.strip()]
 
-
-def cpu():
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.machine()
 
 
 def main(work, npz_path, out):
@@ -117,14 +110,7 @@ def main(work, npz_path, out):
                "2·MACs / 16 FLOP per cycle), one core, at the nominal clock. Cache misses, dependency stalls and the "
                "preprocessing of the camera frame come on top, so the real latency is higher; measure it on the board "
                "with `omnidrive-rt-bench --isa neon`.", ""]
-    if failures:
-        md += ["## Failures", ""] + [f"- {f}" for f in failures] + [""]
-    (out / "arm.md").write_text("\n".join(md))
-    print("\n".join(md))
-    if failures:
-        print("arm-check: FAILED:\n  " + "\n  ".join(failures))
-        return 1
-    return 0
+    return finish(out / "arm.md", md, failures, "arm-check")
 
 
 if __name__ == "__main__":

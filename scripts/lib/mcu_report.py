@@ -10,6 +10,8 @@ import re
 import sys
 from pathlib import Path
 
+from report_common import cpu, finish
+
 REL_TOL = 1e-4
 FLASH, RAM = 2 * 1024 * 1024, 1024 * 1024  # STM32H743: 2 MB flash, 1 MB RAM
 LOGITS = re.compile(r"^(frame\d+\.rgb) (\d+)x\d+: logits \[([^\]]*)\] action (\d+)")
@@ -37,15 +39,6 @@ def sections(path):
             s[parts[0]] = int(parts[1])
     return s
 
-
-def cpu():
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 def main(work, out):
@@ -144,14 +137,7 @@ def main(work, out):
         "The student's .rodata is the 334 608-byte model blob; its .bss the 36 000-f32 arena and a 128×128 RGB8 frame buffer.",
         "",
     ]
-    if failures:
-        md += ["## Failures", ""] + [f"- {f}" for f in failures] + [""]
-    (out / "mcu.md").write_text("\n".join(md))
-    print("\n".join(md))
-    if failures:
-        print("mcu-check: FAILED:\n  " + "\n  ".join(failures))
-        return 1
-    return 0
+    return finish(out / "mcu.md", md, failures, "mcu-check")
 
 
 if __name__ == "__main__":
