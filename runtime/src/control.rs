@@ -190,6 +190,17 @@ pub struct TickReport {
     pub pose: Pose2,
 }
 
+/// What [`ControlLoop::on_camera`] did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CameraReport {
+    /// The decision taken on the frame (`None`: skipped, refused or not Running in auto).
+    pub decision: Option<Decision>,
+    /// Frames written to the sink (`Set_Input_Vel` ×3 when a motion started, probs).
+    pub frames_out: usize,
+    /// Frames that did not fit the sink.
+    pub frames_dropped: usize,
+}
+
 /// The control loop (see the module docs).
 #[derive(Debug)]
 pub struct ControlLoop<P: Policy> {
@@ -517,9 +528,43 @@ impl<P: Policy> ControlLoop<P> {
         self.last_tick_us = Some(now_us);
         self.update_odometry(now_us);
 
+        let running = self.note_running();
+
+        let decision = input.camera.and_then(|c| self.run_policy(now_us, &c));
+
+        let before = self.motion.status();
+        let (body, setpoints) = self.drive(now_us, dt, running);
+        let step_finished_now = !before.step_finished() && self.motion.status().step_finished();
+
+        let mut em = Counted {
+            sink: out,
+            sent: 0,
+            dropped: 0,
+        };
+        // Sent/dropped are counted by `em`; a SinkFull result is already in `dropped`.
+        let _ = self.sup.tick(now_us, &mut em);
+        self.telemetry(now_us, step_finished_now, &mut em);
+
+        TickReport {
+            state: self.sup.state(),
+            mode: self.mode,
+            decision,
+            motion: self.motion.status(),
+            body,
+            setpoints,
+            frames_out: em.sent,
+            frames_dropped: em.dropped,
+            sync: self.last_sync,
+            pose: self.odom.pose(),
+        }
+    }
+
+    /// Whether the supervisor is Running; on the first call that finds it Running after
+    /// it was not (a fresh start after arming) drops any stale command: a new decision
+    /// is needed.
+    fn note_running(&mut self) -> bool {
         let running = self.sup.state() == State::Running;
         if running && !self.was_running {
-            // Fresh start after arming: no stale command, a new decision is needed.
             self.motion.reset();
             self.pending = None;
             self.command = None;
@@ -527,12 +572,15 @@ impl<P: Policy> ControlLoop<P> {
             self.deadman_tripped = false;
         }
         self.was_running = running;
+        running
+    }
 
-        let decision = input.camera.and_then(|c| self.run_policy(now_us, &c));
-
+    /// Steps the motion controller by `dt` seconds at `now_us` and hands its motor
+    /// velocities to the supervisor, with the decision deadman in between (module docs,
+    /// steps 4 and 5). Returns the body velocity and setpoints commanded.
+    fn drive(&mut self, now_us: u64, dt: f32, running: bool) -> (BodyVelocity, [f32; NUM_WHEELS]) {
         let mut body = BodyVelocity::ZERO;
         let mut setpoints = [0.0f32; NUM_WHEELS];
-        let before = self.motion.status();
         if running {
             let fresh = self
                 .decision_at
@@ -573,28 +621,57 @@ impl<P: Policy> ControlLoop<P> {
             self.pending = None;
             self.command = None;
         }
-        let step_finished_now = !before.step_finished() && self.motion.status().step_finished();
+        (body, setpoints)
+    }
 
+    /// Event-driven decision: runs the policy on `camera` the moment it arrives,
+    /// between ticks, and when the decision starts a motion now (velocity mode; step
+    /// mode with no step under way) steps the motion controller and writes the three
+    /// `Set_Input_Vel` and the decision's `Fw_Action_Probs` into `out`, so the wheels
+    /// get it in the same wake-up instead of on the next tick. Supervision, heartbeats
+    /// and telemetry stay on [`ControlLoop::tick`]; a decision that has to wait (a step
+    /// under way) is taken by the tick that finds the step finished, as in
+    /// [`ControlLoop::tick`]. Outside Running in auto mode the frame is counted as
+    /// skipped, as a tick would. `out` needs room for [`MAX_OUT_FRAMES_PER_TICK`].
+    pub fn on_camera<S: FrameSink<CanFrame>>(
+        &mut self,
+        now_us: u64,
+        camera: CameraFrame<'_>,
+        out: &mut S,
+    ) -> CameraReport {
         let mut em = Counted {
             sink: out,
             sent: 0,
             dropped: 0,
         };
-        // Sent/dropped are counted by `em`; a SinkFull result is already in `dropped`.
-        let _ = self.sup.tick(now_us, &mut em);
-        self.telemetry(now_us, step_finished_now, &mut em);
-
-        TickReport {
-            state: self.sup.state(),
-            mode: self.mode,
+        let running = self.note_running();
+        let decision = self.run_policy(now_us, &camera);
+        let starts_now = decision.is_some()
+            && (self.command.is_some()
+                || (self.pending.is_some()
+                    && !matches!(self.motion.status(), MotionStatus::Stepping { .. })));
+        if starts_now && running {
+            let dt = self
+                .last_tick_us
+                .map_or(0.0, |t| now_us.saturating_sub(t) as f32 * 1e-6);
+            self.last_tick_us = Some(now_us);
+            self.drive(now_us, dt, true);
+            let _ = self.sup.setpoints_now(now_us, &mut em);
+        }
+        if decision.is_some() {
+            let mut c = self.counters;
+            if let Some(p) = self.probs_due.take() {
+                match ActionProbs::from_probs(p) {
+                    Ok(q) => em.push_fw(&FwMessage::ActionProbs(q), &mut c),
+                    Err(_) => c.telemetry_dropped = c.telemetry_dropped.saturating_add(1),
+                }
+            }
+            self.counters = c;
+        }
+        CameraReport {
             decision,
-            motion: self.motion.status(),
-            body,
-            setpoints,
             frames_out: em.sent,
             frames_dropped: em.dropped,
-            sync: self.last_sync,
-            pose: self.odom.pose(),
         }
     }
 

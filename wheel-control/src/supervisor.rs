@@ -1115,40 +1115,7 @@ impl Supervisor {
                 }
             }
             State::Arming => self.arming_tick(now, &mut em),
-            State::Running => {
-                let loss = self.cfg.heartbeat_loss_us();
-                let mut lost = None;
-                for (i, h) in self.health.iter().enumerate() {
-                    let silent = now.saturating_sub(h.last_heartbeat_us.unwrap_or(0));
-                    if silent > loss {
-                        lost = Some((self.nodes[i].get(), silent));
-                        break;
-                    }
-                }
-                if let Some((node, silent_us)) = lost {
-                    self.latch(State::Fault(Fault::HeartbeatLost { node, silent_us }));
-                    self.stop_burst(now, &mut em);
-                } else {
-                    let fresh = self
-                        .setpoint_at
-                        .is_some_and(|t| now.saturating_sub(t) <= self.cfg.deadman_timeout_us);
-                    if !fresh && !self.deadman_active {
-                        self.deadman_active = true;
-                        self.ev.setpoint_deadman_trips =
-                            self.ev.setpoint_deadman_trips.saturating_add(1);
-                    }
-                    for (i, n) in self.nodes.into_iter().enumerate() {
-                        let vel = if fresh { self.setpoint[i] } else { 0.0 };
-                        em.send(
-                            n,
-                            &Message::SetInputVel {
-                                vel,
-                                torque_ff: 0.0,
-                            },
-                        );
-                    }
-                }
-            }
+            State::Running => self.running_tick(now, &mut em),
             State::Fault(_) | State::EStop(_) => {
                 if self.pending == Pending::Stop {
                     self.stop_burst(now, &mut em);
@@ -1157,6 +1124,72 @@ impl Supervisor {
                 }
             }
         }
+        self.count_emitted(&em)
+    }
+
+    /// Running: latches Fault(HeartbeatLost) and starts the stop burst if a node went
+    /// silent, else writes every wheel's `Set_Input_Vel` (zero once the setpoint
+    /// deadman expired).
+    fn running_tick<F: Frame, S: FrameSink<F>>(&mut self, now: u64, em: &mut Emitter<'_, F, S>) {
+        let loss = self.cfg.heartbeat_loss_us();
+        let mut lost = None;
+        for (i, h) in self.health.iter().enumerate() {
+            let silent = now.saturating_sub(h.last_heartbeat_us.unwrap_or(0));
+            if silent > loss {
+                lost = Some((self.nodes[i].get(), silent));
+                break;
+            }
+        }
+        if let Some((node, silent_us)) = lost {
+            self.latch(State::Fault(Fault::HeartbeatLost { node, silent_us }));
+            self.stop_burst(now, em);
+        } else {
+            let fresh = self
+                .setpoint_at
+                .is_some_and(|t| now.saturating_sub(t) <= self.cfg.deadman_timeout_us);
+            if !fresh && !self.deadman_active {
+                self.deadman_active = true;
+                self.ev.setpoint_deadman_trips =
+                    self.ev.setpoint_deadman_trips.saturating_add(1);
+            }
+            for (i, n) in self.nodes.into_iter().enumerate() {
+                let vel = if fresh { self.setpoint[i] } else { 0.0 };
+                em.send(
+                    n,
+                    &Message::SetInputVel {
+                        vel,
+                        torque_ff: 0.0,
+                    },
+                );
+            }
+        }
+    }
+
+    /// Writes the wheels' `Set_Input_Vel` now, between ticks, when a decision changed
+    /// them (event-driven decisions: the setpoints go out in the wake-up the camera
+    /// frame arrived in, not on the next tick). The same checks as a tick's Running
+    /// branch run first (a silent node latches its fault and the stop burst goes out
+    /// instead); in any other state nothing is written. Returns the frames written.
+    pub fn setpoints_now<F: Frame, S: FrameSink<F>>(
+        &mut self,
+        now: u64,
+        out: &mut S,
+    ) -> Result<usize, TickError> {
+        let now = self.clock(now);
+        if self.state != State::Running {
+            return Ok(0);
+        }
+        let mut em = Emitter {
+            sink: out,
+            sent: 0,
+            dropped: 0,
+            _f: core::marker::PhantomData,
+        };
+        self.running_tick(now, &mut em);
+        self.count_emitted(&em)
+    }
+
+    fn count_emitted<F, S: FrameSink<F>>(&mut self, em: &Emitter<'_, F, S>) -> Result<usize, TickError> {
         self.ev.tx_frames = self.ev.tx_frames.saturating_add(em.sent);
         self.ev.tx_dropped = self.ev.tx_dropped.saturating_add(em.dropped as u32);
         if em.dropped > 0 {

@@ -210,7 +210,8 @@ pub fn run(mut cfg: Config, ov: &Overrides, stop: &AtomicBool) -> Result<RunStat
         cfg.frames.width,
         cfg.frames.height,
     )
-    .with_lockstep_guard(LockstepGuard::from_config(&cfg.clock));
+    .with_lockstep_guard(LockstepGuard::from_config(&cfg.clock))
+    .with_decide_on_arrival(cfg.clock.decide_on_arrival);
     if !cfg.supervisor.require_odrive_watchdog {
         tracing::warn!(
             "supervisor.require_odrive_watchdog = false: the ODrives' watchdog is not configured; \

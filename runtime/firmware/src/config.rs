@@ -74,6 +74,16 @@ pub struct ClockConfig {
     /// (time that does not advance would keep a decision fresh for ever).
     #[serde(default = "default_max_stalled_syncs")]
     pub max_stalled_syncs: u32,
+    /// Monotonic: decide on a camera frame the moment it arrives and send its
+    /// `Set_Input_Vel` in the same wake-up (default), or wait for the next tick
+    /// (`false`, the old behaviour: up to one control period later). Lockstep always
+    /// decides on the tick.
+    #[serde(default = "default_true")]
+    pub decide_on_arrival: bool,
+}
+
+fn default_true() -> bool {
+    true
 }
 
 fn default_period() -> u32 {

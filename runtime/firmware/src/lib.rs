@@ -12,6 +12,7 @@
 //! * [`clock`] — monotonic time or lockstep virtual time;
 //! * [`config`] — the TOML configuration, validated at start-up;
 //! * [`model`] — blob verification, A/B slots, the model [`Policy`](omnidrive_runtime::control::Policy);
+//! * [`readiness`] — waiting on the bus, the camera and the next tick at once;
 //! * [`runner`] — the main loop around [`ControlLoop`](omnidrive_runtime::control::ControlLoop);
 //! * [`shutdown`] — SIGTERM/SIGINT → zero setpoints, axes IDLE, exit 0;
 //! * [`app`] — start-up from a [`Config`](config::Config).
@@ -23,6 +24,7 @@ pub mod config;
 pub mod frame_header;
 pub mod frame_source;
 pub mod model;
+pub mod readiness;
 pub mod runner;
 pub mod shutdown;
 pub mod transport;

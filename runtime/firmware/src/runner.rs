@@ -4,6 +4,15 @@
 //! either by the monotonic clock (`control_period_us`) or, in lockstep, by the
 //! simulator's `Fw_Time_Sync` frames (one tick per sync, at the virtual time it carries).
 //!
+//! On the monotonic clock a camera frame is decided on the moment it arrives
+//! ([`ControlLoop::on_camera`]): the loop waits on the CAN socket and the camera at once
+//! ([`crate::readiness`], one `ppoll` bounded by the next tick) and the decision's
+//! `Set_Input_Vel` frames go out in that wake-up, instead of waiting up to one control
+//! period for the next tick; the tick keeps supervision, heartbeats and telemetry. A
+//! source without a descriptor is polled between CAN waits of at most [`MAX_WAIT`].
+//! In lockstep, decisions stay on the tick the simulator's sync drives, so replays stay
+//! bit for bit what they were.
+//!
 //! Lockstep is guarded ([`LockstepGuard`]): a sync that jumps too far ahead or repeats
 //! the same time too often latches Fault(Clock); and when no sync arrives for
 //! `sync_timeout` of wall-clock time, the loop latches Fault(SyncLost) and keeps ticking
@@ -31,6 +40,9 @@ use crate::transport::{RxEvent, Transport};
 
 /// Longest single wait on the bus, so a stop request is seen promptly.
 pub const MAX_WAIT: Duration = Duration::from_millis(5);
+/// Most CAN events taken in one wake-up before the loop looks at the clock and the
+/// camera again.
+pub const MAX_EVENTS_PER_WAKE: usize = 64;
 
 /// Bucket width of [`LatencyHistogram`], µs.
 pub const LATENCY_BUCKET_US: u64 = 50;
@@ -119,6 +131,11 @@ pub struct RunStats {
     pub time_backwards: u64,
     /// Lockstep sync frames refused as a jump or a stall (each latched a fault).
     pub sync_faults: u64,
+    /// Camera frames decided on arrival, between ticks (monotonic clock).
+    pub decided_on_arrival: u64,
+    /// Times the loop could not wait on its descriptors (`ppoll` failed) and fell back
+    /// to a timed CAN receive for that wait.
+    pub wait_errors: u64,
     /// Times the lockstep sync source went silent for longer than the sync timeout.
     pub sync_losses: u64,
     /// Ticks run on the wall clock while the lockstep sync source was lost.
@@ -149,6 +166,7 @@ pub struct Runner<T, F, P: Policy> {
     last_report: Option<TickReport>,
     cam_taken_at: Option<std::time::Instant>,
     latency: LatencyHistogram,
+    decide_on_arrival: bool,
 }
 
 impl<T: Transport, F: FrameSource, P: Policy> Runner<T, F, P> {
@@ -183,7 +201,16 @@ impl<T: Transport, F: FrameSource, P: Policy> Runner<T, F, P> {
             last_report: None,
             cam_taken_at: None,
             latency: LatencyHistogram::default(),
+            decide_on_arrival: true,
         }
+    }
+
+    /// Whether camera frames are decided on arrival on the monotonic clock (default) or
+    /// wait for the next tick, as before (`clock.decide_on_arrival` in the config).
+    /// Lockstep always decides on the tick.
+    pub fn with_decide_on_arrival(mut self, on: bool) -> Self {
+        self.decide_on_arrival = on;
+        self
     }
 
     /// Replaces the lockstep guard (default: [`LockstepGuard::default`]).
@@ -206,7 +233,9 @@ impl<T: Transport, F: FrameSource, P: Policy> Runner<T, F, P> {
     pub fn stats(&self) -> &RunStats {
         &self.stats
     }
-    /// Frame → CAN latency on the wall clock (meaningful in monotonic mode).
+    /// Frame → CAN latency on the wall clock (meaningful in monotonic mode): from taking
+    /// a camera frame from its source to having written the frames of the tick (or, on
+    /// arrival, of the decision) that consumed it.
     pub fn latency(&self) -> &LatencyHistogram {
         &self.latency
     }
@@ -355,16 +384,96 @@ impl<T: Transport, F: FrameSource, P: Policy> Runner<T, F, P> {
         match self.transport.recv(wait) {
             Ok(ev) => ev,
             Err(e) => {
-                self.stats.rx_errors += 1;
-                if self.stats.rx_errors.is_power_of_two() {
-                    tracing::error!(error = %e, count = self.stats.rx_errors, "CAN receive failed");
-                }
-                self.control.on_comms_error(now_us, CommsError::ReadFailed);
-                // Do not spin on a dead interface.
-                std::thread::sleep(wait);
+                self.rx_failed(&e, now_us, wait);
                 None
             }
         }
+    }
+
+    fn rx_failed(&mut self, e: &crate::transport::TransportError, now_us: u64, pause: Duration) {
+        self.stats.rx_errors += 1;
+        if self.stats.rx_errors.is_power_of_two() {
+            tracing::error!(error = %e, count = self.stats.rx_errors, "CAN receive failed");
+        }
+        self.control.on_comms_error(now_us, CommsError::ReadFailed);
+        // Do not spin on a dead interface.
+        std::thread::sleep(pause);
+    }
+
+    /// Monotonic: waits up to `wait` for CAN traffic or a camera frame, whichever comes
+    /// first, and takes every CAN event that is queued. Without descriptors for both,
+    /// a timed CAN receive (the camera is polled after it).
+    fn wait_monotonic(&mut self, wait: Duration) {
+        let fds = match (self.transport.ready_fd(), self.decide_on_arrival) {
+            (Some(can), true) => self.frames.ready_fd().map(|cam| [can, cam]),
+            _ => None,
+        };
+        let Some(fds) = fds else {
+            let now = self.mono.now_us();
+            if let Some(ev) = self.recv_once(wait, now) {
+                self.handle_rx(ev, self.mono.now_us());
+            }
+            return;
+        };
+        match crate::readiness::wait_readable(fds, wait) {
+            Ok([can, _camera]) => {
+                if can {
+                    self.drain_bus(wait);
+                }
+            }
+            Err(e) => {
+                self.stats.wait_errors += 1;
+                if self.stats.wait_errors.is_power_of_two() {
+                    tracing::warn!(error = %e, count = self.stats.wait_errors, "ppoll failed: timed CAN receive instead");
+                }
+                let now = self.mono.now_us();
+                if let Some(ev) = self.recv_once(wait, now) {
+                    self.handle_rx(ev, self.mono.now_us());
+                }
+            }
+        }
+    }
+
+    /// Takes the queued CAN events without blocking (a bounded number, so a flooded bus
+    /// cannot starve the tick).
+    fn drain_bus(&mut self, error_pause: Duration) {
+        for _ in 0..MAX_EVENTS_PER_WAKE {
+            let now = self.mono.now_us();
+            match self.transport.recv(Duration::ZERO) {
+                Ok(Some(ev)) => self.handle_rx(ev, now),
+                Ok(None) => return,
+                Err(e) => {
+                    self.rx_failed(&e, now, error_pause);
+                    return;
+                }
+            }
+        }
+    }
+
+    /// Monotonic: decides on the frame just taken, writes what the decision changed
+    /// (the three `Set_Input_Vel`, `Fw_Action_Probs`) and records its latency.
+    fn decide_now(&mut self, now_us: u64) {
+        let Some(m) = self.cam_meta else { return };
+        self.cam_fresh = false;
+        let camera = CameraFrame {
+            rgb: &self.cam[..m.width as usize * m.height as usize * 3],
+            width: m.width as u32,
+            height: m.height as u32,
+            sequence: m.sequence,
+            timestamp_us: m.timestamp_us,
+        };
+        let mut out = OutFrames::new();
+        let r = self.control.on_camera(now_us, camera, &mut out);
+        self.send_all(now_us, &out);
+        if let Some(t) = self.cam_taken_at.take() {
+            self.latency.record(t.elapsed().as_micros() as u64);
+        }
+        if r.decision.is_some() {
+            self.stats.decided_on_arrival += 1;
+        }
+        let state = self.control.supervisor().state();
+        log_transition(self.logged_state, state, self.control.supervisor());
+        self.logged_state = state;
     }
 
     /// Runs until the next tick (monotonic) or the next sync frame (lockstep) and ticks
@@ -384,13 +493,14 @@ impl<T: Transport, F: FrameSource, P: Policy> Runner<T, F, P> {
             }
             let now = self.mono.now_us();
             self.poll_camera(now);
+            if self.cam_fresh && self.decide_on_arrival {
+                self.decide_now(now);
+            }
             if now >= deadline {
                 break;
             }
             let wait = Duration::from_micros(deadline - now).min(MAX_WAIT);
-            if let Some(ev) = self.recv_once(wait, now) {
-                self.handle_rx(ev, self.mono.now_us());
-            }
+            self.wait_monotonic(wait);
         }
         let now = self.mono.now_us();
         if now > deadline.saturating_add(self.period_us) && self.stats.ticks > 0 {

@@ -99,3 +99,58 @@ fn zero_allocations_per_control_tick() {
         );
     }
 }
+
+/// The monotonic clock's path, deciding on arrival (the `ppoll` wait, the decision and
+/// its `Set_Input_Vel` between ticks): no allocation either, counted on the firmware's
+/// thread while a simulator thread serves the axes and the camera in real time.
+#[test]
+fn zero_allocations_deciding_on_arrival() {
+    use std::sync::Arc;
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use omnidrive_firmware::config::{ClockMode, Config};
+    use omnidrive_firmware::frame_source::shared::shared_frames;
+    use omnidrive_firmware::model::{ModelPolicy, verify};
+    use omnidrive_firmware::runner::Runner;
+    use omnidrive_firmware::transport::inproc::InProcessBus;
+    use omnidrive_runtime::control::ControlLoop;
+    use omnidrive_wheel_control::supervisor::State;
+
+    let blob = colour_model();
+    let text = common::config_text("fake", "monotonic")
+        .replacen("motion = \"step\"", "motion = \"velocity\"", 1);
+    let cfg = Config::parse(&text, std::path::Path::new("/tmp/m.toml")).unwrap();
+    let (info, _) = verify(&blob, std::path::Path::new("m"), CAM.0, CAM.1).unwrap();
+    let control = ControlLoop::new(ModelPolicy::new(&blob).unwrap(), cfg.control_config(Some(info))).unwrap();
+    let bus = InProcessBus::new(1024);
+    let fw = bus.endpoint();
+    let (camera, source) = shared_frames(CAM.0, CAM.1);
+    let mut runner = Runner::new(control, fw, source, ClockMode::Monotonic, 10_000, CAM.0, CAM.1);
+    let done = Arc::new(AtomicBool::new(false));
+    let sim = common::serve_in_real_time(
+        bus.endpoint(),
+        camera,
+        solid(CAM.0 as usize, CAM.1 as usize, [0, 0, 255]),
+        done.clone(),
+    );
+    let stop = AtomicBool::new(false);
+    // Warm-up: armed and a first decision taken (its log lines allocate).
+    let t0 = std::time::Instant::now();
+    while runner.stats().decided_on_arrival < 2 {
+        assert!(t0.elapsed() < std::time::Duration::from_secs(60), "never armed and decided");
+        runner.step(&stop).unwrap();
+    }
+    let before = runner.stats().decided_on_arrival;
+    let (allocs, _, ticks) = counted(|| {
+        let mut ticks = 0;
+        while runner.stats().decided_on_arrival < before + 10 {
+            let r = runner.step(&stop).unwrap();
+            assert_eq!(r.state, State::Running);
+            ticks += 1;
+        }
+        ticks
+    });
+    done.store(true, Ordering::Relaxed);
+    sim.join().unwrap();
+    assert!(ticks >= 10, "{ticks} ticks");
+    assert_eq!(allocs, 0, "{allocs} heap allocations in {ticks} ticks and 10 decisions on arrival");
+}

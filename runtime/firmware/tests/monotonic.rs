@@ -1,6 +1,6 @@
 //! The real-time path: the runner on the monotonic clock (10 ms ticks) against fake
 //! ODrive axes served by a simulator thread, camera frames at 20 Hz from another
-//! thread. Checks tick rate, arming, decisions and frame → CAN latency (printed).
+//! thread. Checks tick rate, arming, decisions on arrival and frame → CAN latency.
 
 mod common;
 
@@ -9,18 +9,13 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use common::VirtualAxes;
 use common::{CAM, colour_model, config_text, solid};
 use omnidrive_firmware::config::{ClockMode, Config};
-use omnidrive_firmware::frame_source::FrameMeta;
 use omnidrive_firmware::frame_source::shared::shared_frames;
 use omnidrive_firmware::model::{ModelPolicy, verify};
 use omnidrive_firmware::runner::Runner;
 use omnidrive_firmware::transport::inproc::InProcessBus;
-use omnidrive_firmware::transport::{RxEvent, Transport};
 use omnidrive_runtime::control::ControlLoop;
-use omnidrive_wheel_control::protocol::CanFrame;
-use omnidrive_wheel_control::protocol::firmware::{self, FwMessage};
 use omnidrive_wheel_control::supervisor::State;
 
 #[test]
@@ -37,7 +32,7 @@ fn real_time_ticks_arm_decide_and_measure_latency() {
     .unwrap();
     let bus = InProcessBus::new(1024);
     let fw = bus.endpoint();
-    let mut sim = bus.endpoint();
+    let sim = bus.endpoint();
     let (camera, source) = shared_frames(CAM.0, CAM.1);
     let mut runner = Runner::new(
         control,
@@ -51,54 +46,22 @@ fn real_time_ticks_arm_decide_and_measure_latency() {
     let stop = Arc::new(AtomicBool::new(false));
     let done = Arc::new(AtomicBool::new(false));
 
-    let sim_thread = {
-        let done = done.clone();
-        std::thread::spawn(move || {
-            let t0 = Instant::now();
-            let mut nodes = VirtualAxes::ideal([0, 1, 2]).unwrap();
-            sim.send(&firmware::encode::<CanFrame>(&FwMessage::Arm).unwrap())
-                .unwrap();
-            let mut next = Duration::ZERO;
-            let mut seq = 0;
-            let red = solid(CAM.0 as usize, CAM.1 as usize, [255, 0, 0]);
-            let mut next_frame = Duration::from_millis(300);
-            while !done.load(Ordering::Relaxed) {
-                let el = t0.elapsed();
-                if let Ok(Some(RxEvent::Frame(f))) = sim.recv(Duration::from_millis(1)) {
-                    nodes.receive(el.as_micros() as u64, &f, &mut |a| {
-                        let _ = sim.send(&a);
-                    });
-                }
-                if el >= next {
-                    nodes.advance(el.as_micros() as u64, &mut |f| {
-                        let _ = sim.send(&f);
-                    });
-                    next += Duration::from_millis(10);
-                }
-                if el >= next_frame {
-                    seq += 1;
-                    let meta = FrameMeta {
-                        width: CAM.0,
-                        height: CAM.1,
-                        sequence: seq,
-                        timestamp_us: el.as_micros() as u64,
-                    };
-                    camera.publish(meta, &red).unwrap();
-                    next_frame += Duration::from_millis(50);
-                }
-            }
-            seq
-        })
-    };
+    let sim_thread = common::serve_in_real_time(
+        sim,
+        camera,
+        solid(CAM.0 as usize, CAM.1 as usize, [255, 0, 0]),
+        done.clone(),
+    );
 
     let t0 = Instant::now();
-    let mut decisions = 0;
+    let mut tick_decisions = 0;
     let mut running_ticks = 0;
     while t0.elapsed() < Duration::from_millis(1500) {
         let r = runner.step(&stop).unwrap();
-        decisions += r.decision.is_some() as u32;
+        tick_decisions += r.decision.is_some() as u32;
         running_ticks += (r.state == State::Running) as u32;
     }
+    let decisions = runner.control.counters().decisions;
     let elapsed = t0.elapsed();
     done.store(true, Ordering::Relaxed);
     let frames = sim_thread.join().unwrap();
@@ -123,10 +86,14 @@ fn real_time_ticks_arm_decide_and_measure_latency() {
         "armed against the fake axes ({running_ticks} running ticks)"
     );
     assert!(decisions >= 10, "{decisions} decisions");
+    // Every frame was decided in the wake-up it arrived in, none by a tick.
+    assert_eq!(tick_decisions, 0);
+    assert_eq!(s.decided_on_arrival, decisions as u64);
     assert_eq!(l.count(), decisions as u64);
-    // A frame waits at most one tick for its decision (plus scheduling noise).
+    // Taken → written is the inference of a 4-pixel model plus three writes, not up to a
+    // control period (10 ms) of waiting for the tick; 5 ms leaves room for scheduling.
     assert!(
-        l.quantile_us(0.5).unwrap() <= 20_000,
+        l.quantile_us(0.5).unwrap() <= 5_000,
         "p50 {:?}",
         l.quantile_us(0.5)
     );

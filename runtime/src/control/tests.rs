@@ -151,6 +151,41 @@ impl Rig {
         r
     }
 
+    /// A camera frame `after_us` into the current tick, decided on arrival
+    /// ([`ControlLoop::on_camera`]); the axes take what it wrote.
+    fn camera_now(&mut self, after_us: u64) -> CameraReport {
+        assert!(after_us < TICK_US);
+        let now = self.now + after_us;
+        self.seq += 1;
+        let cam = CameraFrame {
+            rgb: &RGB,
+            width: 4,
+            height: 2,
+            sequence: self.seq,
+            timestamp_us: now,
+        };
+        let mut out = OutFrames::new();
+        let r = self.cl.on_camera(now, cam, &mut out);
+        let mut answers = [None; 8];
+        let mut a = 0;
+        self.nodes.deliver(now, out.iter(), &mut |f| {
+            answers[a] = Some(f);
+            a += 1;
+        });
+        for f in answers.into_iter().flatten() {
+            self.push(f);
+        }
+        self.last_out = out;
+        r
+    }
+
+    fn probs_sent(&self) -> usize {
+        self.last_out
+            .iter()
+            .filter(|f| matches!(firmware::decode::<CanFrame>(*f), Ok(FwMessage::ActionProbs(_))))
+            .count()
+    }
+
     fn arm(&mut self) {
         self.push(fw(FwMessage::Arm));
         for _ in 0..50 {
@@ -580,4 +615,62 @@ fn model_policy_needs_a_big_enough_arena() {
     // softmax([0, 1, 0, 0.5]): p1 = e / (2 + e + e^0.5) = 0.4269
     assert!((d.probs.iter().sum::<f32>() - 1.0).abs() < 1e-5);
     assert!((d.probs[1] - 0.4269).abs() < 1e-3, "{:?}", d.probs);
+}
+
+#[test]
+fn a_frame_between_ticks_drives_the_wheels_in_the_same_call() {
+    let mut r = Rig::new(2, PolicyMotion::Velocity { speed_mps: 0.2 });
+    r.arm();
+    for _ in 0..3 {
+        r.tick(false);
+    }
+    assert!(r.vels().iter().all(|(_, x)| *x == 0.0), "no decision yet");
+    let rep = r.camera_now(4_000);
+    assert_eq!(rep.decision.map(|d| d.action), Some(2));
+    // Three Set_Input_Vel along +y (the slew limit lets 4 ms worth through) and the probs.
+    let v = r.vels();
+    assert_eq!([v[0].0, v[1].0, v[2].0], [0, 1, 2]);
+    let body = r.cl.kinematics().body_from_motor(
+        omnidrive_wheel_control::kinematics::MotorVelocities([v[0].1, v[1].1, v[2].1]),
+    );
+    assert!(body.linear_speed() > 0.0, "{body:?}");
+    assert!(body.vy / body.linear_speed() > 0.999, "{body:?}");
+    assert_eq!(r.probs_sent(), 1);
+    assert_eq!((rep.frames_out, rep.frames_dropped), (4, 0));
+    // The next tick keeps driving on that decision and sends no second probs frame.
+    r.tick(false);
+    assert!(r.vels().iter().any(|(_, x)| x.abs() > 0.0));
+    assert_eq!(r.probs_sent(), 0);
+    assert_eq!(r.cl.counters().decisions, 1);
+}
+
+#[test]
+fn a_frame_between_ticks_during_a_step_only_queues_its_decision() {
+    let mut r = Rig::new(0, PolicyMotion::Step);
+    r.arm();
+    r.tick(true);
+    for _ in 0..10 {
+        r.tick(false);
+    }
+    let target = r.cl.motion().step_target().expect("stepping");
+    let rep = r.camera_now(5_000);
+    assert!(rep.decision.is_some());
+    assert_eq!(set_input_vels(r.last_out.iter()).count(), 0, "the step is not interrupted");
+    assert_eq!(r.probs_sent(), 1);
+    assert_eq!(r.cl.motion().step_target(), Some(target));
+    // The queued decision becomes the next step once this one finishes.
+    for _ in 0..200 {
+        r.tick(false);
+    }
+    assert!(r.cl.pose().x > 0.15, "pose {:?}", r.cl.pose());
+}
+
+#[test]
+fn a_frame_between_ticks_is_skipped_unless_running_in_auto() {
+    let mut r = Rig::new(0, PolicyMotion::Velocity { speed_mps: 0.2 });
+    r.tick(false);
+    let rep = r.camera_now(2_000);
+    assert_eq!((rep.decision, rep.frames_out), (None, 0));
+    assert_eq!(r.cl.counters().frames_skipped, 1);
+    assert_eq!(r.cl.policy().calls, 0);
 }

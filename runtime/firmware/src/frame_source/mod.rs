@@ -15,6 +15,8 @@ pub mod shared;
 pub mod socket;
 pub mod v4l2;
 
+use std::os::fd::RawFd;
+
 use thiserror::Error;
 
 use crate::frame_header::HeaderError;
@@ -96,11 +98,22 @@ pub trait FrameSource {
     /// release frames on their recorded timestamps. Must not block for long: sources
     /// read what is there and return.
     fn poll(&mut self, now_us: u64) -> Result<Option<FrameView<'_>>, FrameSourceError>;
+    /// A descriptor that `poll(2)` reports readable when [`FrameSource::poll`] may have
+    /// a new frame (or an error) to hand out, so the main loop wakes the moment a frame
+    /// arrives ([`crate::readiness`]); it may change between calls (a socket source
+    /// listens until a producer connects). `None`: the loop polls the source between
+    /// CAN waits of at most [`crate::runner::MAX_WAIT`].
+    fn ready_fd(&self) -> Option<RawFd> {
+        None
+    }
 }
 
 impl<S: FrameSource + ?Sized> FrameSource for Box<S> {
     fn poll(&mut self, now_us: u64) -> Result<Option<FrameView<'_>>, FrameSourceError> {
         (**self).poll(now_us)
+    }
+    fn ready_fd(&self) -> Option<RawFd> {
+        (**self).ready_fd()
     }
 }
 

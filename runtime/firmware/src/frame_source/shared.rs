@@ -4,15 +4,20 @@
 //! touch the heap. Like a camera driver, a frame not yet polled is overwritten by a
 //! newer one.
 
+use std::os::fd::RawFd;
 use std::sync::{Arc, Mutex};
 
 use super::{FrameMeta, FrameSource, FrameSourceError, FrameView, admit};
+use crate::readiness::Signal;
 
 #[derive(Debug)]
 struct Slot {
     buf: Vec<u8>,
     meta: Option<FrameMeta>,
     fresh: bool,
+    /// Readable while `fresh` (raised and lowered under the lock); `None` if the kernel
+    /// refused an eventfd: the source then has no [`FrameSource::ready_fd`].
+    signal: Option<Signal>,
 }
 
 /// The producer's handle (cheap to clone).
@@ -31,6 +36,8 @@ pub struct SharedFrameSource {
     max_width: u16,
     max_height: u16,
     last_sequence: Option<u64>,
+    /// The slot's signal (lives as long as the slot this source keeps alive).
+    fd: Option<RawFd>,
 }
 
 /// A connected publisher/source pair with buffers for `max_width × max_height` RGB8.
@@ -40,7 +47,9 @@ pub fn shared_frames(max_width: u16, max_height: u16) -> (FramePublisher, Shared
         buf: vec![0; cap],
         meta: None,
         fresh: false,
+        signal: Signal::new().ok(),
     }));
+    let fd = slot.lock().unwrap_or_else(|p| p.into_inner()).signal.as_ref().map(Signal::fd);
     (
         FramePublisher {
             slot: slot.clone(),
@@ -53,6 +62,7 @@ pub fn shared_frames(max_width: u16, max_height: u16) -> (FramePublisher, Shared
             max_width,
             max_height,
             last_sequence: None,
+            fd,
         },
     )
 }
@@ -78,6 +88,9 @@ impl FramePublisher {
         s.buf[..n].copy_from_slice(rgb);
         s.meta = Some(meta);
         s.fresh = true;
+        if let Some(sig) = &s.signal {
+            sig.raise();
+        }
         Ok(())
     }
 }
@@ -90,6 +103,9 @@ impl FrameSource for SharedFrameSource {
                 return Ok(None);
             }
             s.fresh = false;
+            if let Some(sig) = &s.signal {
+                sig.lower();
+            }
             let Some(meta) = s.meta else { return Ok(None) };
             let n = meta.width as usize * meta.height as usize * 3;
             self.local[..n].copy_from_slice(&s.buf[..n]);
@@ -102,6 +118,10 @@ impl FrameSource for SharedFrameSource {
             meta,
             rgb: &self.local[..n],
         }))
+    }
+
+    fn ready_fd(&self) -> Option<RawFd> {
+        self.fd
     }
 }
 

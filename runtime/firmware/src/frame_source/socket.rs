@@ -251,6 +251,16 @@ impl FrameSource for SocketFrameSource {
             None => Ok(None),
         }
     }
+
+    /// The producer's connection, or the listener until one connects (its next
+    /// `accept` is the news).
+    fn ready_fd(&self) -> Option<std::os::fd::RawFd> {
+        use std::os::fd::AsRawFd;
+        Some(match &self.stream {
+            Some(s) => s.as_raw_fd(),
+            None => self.listener.as_raw_fd(),
+        })
+    }
 }
 
 impl Drop for SocketFrameSource {

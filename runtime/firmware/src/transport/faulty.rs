@@ -116,6 +116,10 @@ impl<T: Transport> Transport for FaultyTransport<T> {
         }
         self.inner.send(frame)
     }
+
+    fn ready_fd(&self) -> Option<std::os::fd::RawFd> {
+        self.inner.ready_fd()
+    }
 }
 
 #[cfg(test)]

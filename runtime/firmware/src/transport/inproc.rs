@@ -10,16 +10,22 @@
 //! with `ENETDOWN`.
 
 use std::collections::VecDeque;
+use std::os::fd::RawFd;
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
 use omnidrive_wheel_control::protocol::CanFrame;
 
 use super::{BusError, RxEvent, Transport, TransportError};
+use crate::readiness::Signal;
 
 #[derive(Debug)]
 struct Queue {
     events: VecDeque<RxEvent>,
+    /// Readable while `events` is non-empty or `rx_fault` is set (raised and lowered
+    /// under the bus lock, so it never disagrees with the queue); `None` if the kernel
+    /// refused an eventfd, and then the endpoint just has no [`Transport::ready_fd`].
+    signal: Option<Signal>,
     dropped: u64,
     tx_fault: bool,
     rx_fault: bool,
@@ -49,6 +55,34 @@ pub struct InProcessBus {
 pub struct BusEndpoint {
     shared: Arc<Shared>,
     index: usize,
+    /// The queue's signal (lives as long as the bus state this endpoint keeps alive).
+    fd: Option<RawFd>,
+}
+
+impl Queue {
+    /// Queues `e` (or counts it dropped when full) and raises the signal.
+    fn deliver(&mut self, e: RxEvent, cap: usize) {
+        if self.events.len() < cap {
+            self.events.push_back(e);
+            self.raise();
+        } else {
+            self.dropped += 1;
+        }
+    }
+    fn raise(&self) {
+        if let Some(s) = &self.signal {
+            s.raise();
+        }
+    }
+    fn pop(&mut self) -> Option<RxEvent> {
+        let e = self.events.pop_front();
+        if self.events.is_empty() && !self.rx_fault
+            && let Some(s) = &self.signal
+        {
+            s.lower();
+        }
+        e
+    }
 }
 
 fn lock(s: &Shared) -> MutexGuard<'_, State> {
@@ -75,8 +109,11 @@ impl InProcessBus {
     pub fn endpoint(&self) -> BusEndpoint {
         let mut st = lock(&self.shared);
         let cap = st.capacity;
+        let signal = Signal::new().ok();
+        let fd = signal.as_ref().map(Signal::fd);
         st.queues.push(Queue {
             events: VecDeque::with_capacity(cap),
+            signal,
             dropped: 0,
             tx_fault: false,
             rx_fault: false,
@@ -84,6 +121,7 @@ impl InProcessBus {
         BusEndpoint {
             shared: self.shared.clone(),
             index: st.queues.len() - 1,
+            fd,
         }
     }
 
@@ -92,11 +130,7 @@ impl InProcessBus {
         let mut st = lock(&self.shared);
         let cap = st.capacity;
         for q in st.queues.iter_mut() {
-            if q.events.len() < cap {
-                q.events.push_back(RxEvent::BusError(e));
-            } else {
-                q.dropped += 1;
-            }
+            q.deliver(RxEvent::BusError(e), cap);
         }
         drop(st);
         self.shared.wake.notify_all();
@@ -118,7 +152,11 @@ impl BusEndpoint {
     /// While `on`, every `recv` on this endpoint fails with an I/O error (`ENETDOWN`, as
     /// SocketCAN reports an interface that went down).
     pub fn set_rx_fault(&self, on: bool) {
-        lock(&self.shared).queues[self.index].rx_fault = on;
+        let mut st = lock(&self.shared);
+        let q = &mut st.queues[self.index];
+        q.rx_fault = on;
+        // A waiter must wake to see the failure; lowered again by the next pop.
+        q.raise();
     }
 
     /// Received events this endpoint dropped because its queue was full.
@@ -135,7 +173,10 @@ impl BusEndpoint {
     /// simulators and tests; `out` should be pre-sized to avoid allocation).
     pub fn drain_into(&self, out: &mut Vec<RxEvent>) {
         let mut st = lock(&self.shared);
-        out.extend(st.queues[self.index].events.drain(..));
+        let q = &mut st.queues[self.index];
+        while let Some(e) = q.pop() {
+            out.push(e);
+        }
     }
 }
 
@@ -147,7 +188,7 @@ impl Transport for BusEndpoint {
             return Err(TransportError::Io(std::io::Error::from_raw_os_error(libc::ENETDOWN)));
         }
         loop {
-            if let Some(e) = st.queues[self.index].events.pop_front() {
+            if let Some(e) = st.queues[self.index].pop() {
                 return Ok(Some(e));
             }
             let now = Instant::now();
@@ -173,16 +214,16 @@ impl Transport for BusEndpoint {
             if i == self.index {
                 continue;
             }
-            if q.events.len() < cap {
-                q.events.push_back(RxEvent::Frame(*frame));
-            } else {
-                q.dropped += 1;
-            }
+            q.deliver(RxEvent::Frame(*frame), cap);
         }
         st.sent += 1;
         drop(st);
         self.shared.wake.notify_all();
         Ok(())
+    }
+
+    fn ready_fd(&self) -> Option<RawFd> {
+        self.fd
     }
 }
 

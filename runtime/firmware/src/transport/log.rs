@@ -71,6 +71,10 @@ impl<T: Transport> Transport for LoggingTransport<T> {
         self.log(frame);
         Ok(())
     }
+
+    fn ready_fd(&self) -> Option<std::os::fd::RawFd> {
+        self.inner.ready_fd()
+    }
 }
 
 impl<T> Drop for LoggingTransport<T> {

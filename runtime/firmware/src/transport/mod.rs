@@ -13,6 +13,7 @@ pub mod inproc;
 pub mod log;
 pub mod socketcan;
 
+use std::os::fd::RawFd;
 use std::time::Duration;
 
 use omnidrive_wheel_control::protocol::CanFrame;
@@ -83,6 +84,13 @@ pub trait Transport {
     fn recv(&mut self, timeout: Duration) -> Result<Option<RxEvent>, TransportError>;
     /// Queues one frame for transmission without blocking for long.
     fn send(&mut self, frame: &CanFrame) -> Result<(), TransportError>;
+    /// A descriptor that `poll(2)` reports readable while [`Transport::recv`] has
+    /// something to return (an event or an error), so the main loop can wait on the bus
+    /// and the camera at once ([`crate::readiness`]). `None`: only `recv`'s own timeout
+    /// can wait on this transport.
+    fn ready_fd(&self) -> Option<RawFd> {
+        None
+    }
 }
 
 impl<T: Transport + ?Sized> Transport for Box<T> {
@@ -91,5 +99,8 @@ impl<T: Transport + ?Sized> Transport for Box<T> {
     }
     fn send(&mut self, frame: &CanFrame) -> Result<(), TransportError> {
         (**self).send(frame)
+    }
+    fn ready_fd(&self) -> Option<RawFd> {
+        (**self).ready_fd()
     }
 }

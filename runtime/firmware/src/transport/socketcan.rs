@@ -213,6 +213,11 @@ impl Transport for SocketCanTransport {
             Err(e) => Err(e.into()),
         }
     }
+
+    fn ready_fd(&self) -> Option<std::os::fd::RawFd> {
+        use std::os::fd::AsRawFd;
+        Some(self.sock.as_raw_fd())
+    }
 }
 
 #[cfg(test)]

@@ -120,6 +120,54 @@ use omnidrive_runtime::control::{ControlLoop, TickReport};
 use omnidrive_wheel_control::protocol::CanFrame;
 use omnidrive_wheel_control::protocol::firmware::{self, FwMessage, TimeSync};
 
+/// A simulator thread in real time for the monotonic-clock tests: sends `Fw_Arm`, serves
+/// ideal ODrive axes on nodes 0..=2 (heartbeats and encoders every 10 ms, answers to
+/// their frames) and publishes `frame` at 20 Hz from 300 ms on, until `done`. Returns
+/// the number of camera frames published.
+pub fn serve_in_real_time(
+    mut sim: BusEndpoint,
+    camera: FramePublisher,
+    frame: Vec<u8>,
+    done: std::sync::Arc<AtomicBool>,
+) -> std::thread::JoinHandle<u64> {
+    use std::sync::atomic::Ordering;
+    use std::time::Instant;
+    std::thread::spawn(move || {
+        let t0 = Instant::now();
+        let mut nodes = VirtualAxes::ideal([0, 1, 2]).unwrap();
+        sim.send(&firmware::encode::<CanFrame>(&FwMessage::Arm).unwrap()).unwrap();
+        let mut next = Duration::ZERO;
+        let mut seq = 0;
+        let mut next_frame = Duration::from_millis(300);
+        while !done.load(Ordering::Relaxed) {
+            let el = t0.elapsed();
+            if let Ok(Some(RxEvent::Frame(f))) = sim.recv(Duration::from_millis(1)) {
+                nodes.receive(el.as_micros() as u64, &f, &mut |a| {
+                    let _ = sim.send(&a);
+                });
+            }
+            if el >= next {
+                nodes.advance(el.as_micros() as u64, &mut |f| {
+                    let _ = sim.send(&f);
+                });
+                next += Duration::from_millis(10);
+            }
+            if el >= next_frame {
+                seq += 1;
+                let meta = FrameMeta {
+                    width: CAM.0,
+                    height: CAM.1,
+                    sequence: seq,
+                    timestamp_us: el.as_micros() as u64,
+                };
+                camera.publish(meta, &frame).unwrap();
+                next_frame += Duration::from_millis(50);
+            }
+        }
+        seq
+    })
+}
+
 /// Camera size used by the rig.
 pub const CAM: (u16, u16) = (64, 48);
 /// Control tick, µs.

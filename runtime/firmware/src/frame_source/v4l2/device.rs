@@ -359,4 +359,11 @@ impl FrameSource for V4l2FrameSource {
             rgb: &self.sink.rgb,
         }))
     }
+
+    /// The device, readable when a buffer is done. Not once it is unplugged: its
+    /// `POLLERR` would wake the loop continuously, so an unplugged camera is polled
+    /// between CAN waits instead (each poll is a counted error).
+    fn ready_fd(&self) -> Option<std::os::fd::RawFd> {
+        (!self.unplugged).then(|| self.handle.fd())
+    }
 }
