@@ -6,6 +6,8 @@
 //! ```text
 //! cargo run --release -p omnidrive-host -- soak                   # 10 min at 20 Hz
 //! omnidrive soak --minutes 1 --fps 30 --task TC --out out/soak-tc
+//! omnidrive soak --realtime --out out/soak-rt       # + mlockall, SCHED_FIFO 50, last CPU
+//! omnidrive soak --decide-on-tick --out out/soak-tick   # the old path, for comparison
 //! ```
 //!
 //! Writes `soak.json` and `soak.png` (latency histogram + RSS over time) into `--out`.
@@ -19,6 +21,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use omnidrive_sim::Task;
 use omnidrive_sim::hil::plot::plot_soak;
 use omnidrive_sim::hil::soak::{SoakOptions, SoakReport, run_soak};
+use omnidrive_firmware::realtime::{Outcome, RealtimeReport};
 
 use crate::cmd_demo::load_config;
 
@@ -46,6 +49,15 @@ pub struct SoakArgs {
     /// Output directory (soak.json, soak.png).
     #[arg(long, default_value = "out/soak")]
     pub out: PathBuf,
+    /// Turn `[realtime]` on for the firmware thread: mlockall, SCHED_FIFO priority 50,
+    /// pinned to the last CPU (over the config's `[realtime]`). Without the permissions
+    /// the soak says which are missing and runs anyway.
+    #[arg(long)]
+    pub realtime: bool,
+    /// Decide on each frame at the next control tick instead of on arrival
+    /// (`clock.decide_on_arrival = false`), to compare the two.
+    #[arg(long)]
+    pub decide_on_tick: bool,
 }
 
 /// `omnidrive soak`.
@@ -53,7 +65,16 @@ pub fn soak(a: &SoakArgs) -> Result<()> {
     if !(a.minutes.is_finite() && a.minutes > 0.0) {
         bail!("--minutes {}: give a positive duration", a.minutes);
     }
-    let cfg = load_config(&a.config)?;
+    let mut cfg = load_config(&a.config)?;
+    if a.realtime {
+        let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
+        cfg.realtime.lock_memory = true;
+        cfg.realtime.fifo_priority = 50;
+        cfg.realtime.cpus = vec![cpus - 1];
+    }
+    if a.decide_on_tick {
+        cfg.clock.decide_on_arrival = false;
+    }
     let blob = std::fs::read(&a.model).with_context(|| format!("reading model blob {}", a.model.display()))?;
     let opts = SoakOptions {
         duration: Duration::from_secs_f64(a.minutes * 60.0),
@@ -98,6 +119,11 @@ fn print_report(r: &SoakReport, period_ms: u32) {
     println!("\n| measure | value |\n|---|---:|");
     println!("| real time measured | {:.1} s |", r.wall_s);
     println!("| firmware ticks | {} ({:.2} per {} ms period) |", fw.ticks, fw.ticks as f64 * f64::from(period_ms) / (r.wall_s * 1000.0), period_ms);
+    println!(
+        "| decisions | {} |",
+        if r.decide_on_arrival { "on arrival" } else { "on the next tick" }
+    );
+    println!("| real-time settings | {} |", realtime_line(&r.realtime));
     println!("| firmware deadline misses (tick > 1 period late) | {} |", fw.overruns);
     println!("| simulator late ticks | {} (max {:.2} ms behind) |", r.sim.late_ticks, r.sim.max_late_us as f64 / 1000.0);
     println!("| camera frames published / taken by the firmware | {} / {} |", r.frames_published, fw.camera_frames);
@@ -108,6 +134,13 @@ fn print_report(r: &SoakReport, period_ms: u32) {
         ms(l.quantile_us(0.5)),
         ms(l.quantile_us(0.99)),
         ms(Some(l.max_us()))
+    );
+    let inf = &r.inference;
+    println!(
+        "| inference (policy's own timing) p50 / p99 / max | {} / {} / {} ms |",
+        ms(inf.quantile_us(0.5)),
+        ms(inf.quantile_us(0.99)),
+        ms(Some(inf.max_us()))
     );
     println!(
         "| frame published -> Fw_Action_Probs on the bus p50 / p99 / max | {} / {} / {} ms |",
@@ -129,15 +162,42 @@ fn print_report(r: &SoakReport, period_ms: u32) {
     println!("| firmware state at the end | {:?} |", r.final_state);
 }
 
+fn outcome(o: &Outcome) -> String {
+    match o {
+        Outcome::Off => "off".into(),
+        Outcome::Applied => "applied".into(),
+        Outcome::Refused(why) => format!("refused: {why}"),
+    }
+}
+
+fn realtime_line(r: &RealtimeReport) -> String {
+    format!(
+        "mlockall {}, SCHED_FIFO {}, affinity {}",
+        outcome(&r.lock_memory),
+        outcome(&r.fifo),
+        outcome(&r.affinity)
+    )
+}
+
 fn report_json(r: &SoakReport) -> serde_json::Value {
     let l = &r.firmware_latency;
+    let inf = &r.inference;
     serde_json::json!({
         "wall_s": r.wall_s,
+        "decide_on_arrival": r.decide_on_arrival,
+        "realtime": {
+            "lock_memory": outcome(&r.realtime.lock_memory),
+            "fifo": outcome(&r.realtime.fifo),
+            "affinity": outcome(&r.realtime.affinity),
+            "prefaulted_stack_bytes": r.realtime.prefaulted_stack_bytes,
+        },
+        "inference_us": {"p50": inf.quantile_us(0.5), "p99": inf.quantile_us(0.99), "max": inf.max_us(), "count": inf.count()},
         "firmware": {
             "ticks": r.firmware.ticks, "overruns": r.firmware.overruns,
             "camera_frames": r.firmware.camera_frames, "frame_errors": r.firmware.frame_errors,
             "rx_frames": r.firmware.rx_frames, "tx_frames": r.firmware.tx_frames,
             "rx_errors": r.firmware.rx_errors, "tx_errors": r.firmware.tx_errors,
+            "decided_on_arrival": r.firmware.decided_on_arrival,
             "latency_us": {"p50": l.quantile_us(0.5), "p99": l.quantile_us(0.99), "max": l.max_us(), "count": l.count()},
         },
         "decisions": r.decisions,

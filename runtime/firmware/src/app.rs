@@ -218,6 +218,9 @@ pub fn run(mut cfg: Config, ov: &Overrides, stop: &AtomicBool) -> Result<RunStat
              nothing stops the wheels if this firmware stalls unless it was set over USB"
         );
     }
+    // Last before the loop: the arena, the camera buffer and the queues exist, so
+    // mlockall(MCL_CURRENT) locks them resident with the pre-faulted stack.
+    crate::realtime::apply(&cfg.realtime);
     tracing::info!(iface = %cfg.can.interface, clock = ?cfg.clock.mode, "firmware running");
     let stats = runner.run(stop);
     let l = runner.latency();

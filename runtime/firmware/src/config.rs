@@ -253,6 +253,9 @@ pub struct Config {
     /// `[status]`.
     #[serde(default)]
     pub status: StatusConfig,
+    /// `[realtime]`: memory locking, `SCHED_FIFO`, CPU affinity (all off by default).
+    #[serde(default)]
+    pub realtime: crate::realtime::RealtimeConfig,
 }
 
 /// One `[[supervisor.odrive_endpoints]]` entry: the ids of an ODrive firmware/board
@@ -447,6 +450,9 @@ impl Config {
             field: field.into(),
             reason,
         };
+        if let Err((field, reason)) = self.realtime.check() {
+            return Err(bad(field, reason));
+        }
         if self.can.interface.trim().is_empty() {
             return Err(bad(
                 "can.interface",

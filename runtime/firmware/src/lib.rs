@@ -13,6 +13,7 @@
 //! * [`config`] — the TOML configuration, validated at start-up;
 //! * [`model`] — blob verification, A/B slots, the model [`Policy`](omnidrive_runtime::control::Policy);
 //! * [`readiness`] — waiting on the bus, the camera and the next tick at once;
+//! * [`realtime`] — `[realtime]`: `mlockall`, `SCHED_FIFO`, CPU affinity, stack pre-faulting;
 //! * [`runner`] — the main loop around [`ControlLoop`](omnidrive_runtime::control::ControlLoop);
 //! * [`shutdown`] — SIGTERM/SIGINT → zero setpoints, axes IDLE, exit 0;
 //! * [`app`] — start-up from a [`Config`](config::Config).
@@ -25,6 +26,7 @@ pub mod frame_header;
 pub mod frame_source;
 pub mod model;
 pub mod readiness;
+pub mod realtime;
 pub mod runner;
 pub mod shutdown;
 pub mod transport;

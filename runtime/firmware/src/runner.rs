@@ -166,6 +166,7 @@ pub struct Runner<T, F, P: Policy> {
     last_report: Option<TickReport>,
     cam_taken_at: Option<std::time::Instant>,
     latency: LatencyHistogram,
+    inference: LatencyHistogram,
     decide_on_arrival: bool,
 }
 
@@ -201,6 +202,7 @@ impl<T: Transport, F: FrameSource, P: Policy> Runner<T, F, P> {
             last_report: None,
             cam_taken_at: None,
             latency: LatencyHistogram::default(),
+            inference: LatencyHistogram::default(),
             decide_on_arrival: true,
         }
     }
@@ -238,6 +240,11 @@ impl<T: Transport, F: FrameSource, P: Policy> Runner<T, F, P> {
     /// arrival, of the decision) that consumed it.
     pub fn latency(&self) -> &LatencyHistogram {
         &self.latency
+    }
+    /// Inference time of every decision as the policy measured it (µs; zero when the
+    /// policy does not time itself, as in lockstep).
+    pub fn inference(&self) -> &LatencyHistogram {
+        &self.inference
     }
     /// The last tick's report.
     pub fn last_report(&self) -> Option<&TickReport> {
@@ -375,6 +382,9 @@ impl<T: Transport, F: FrameSource, P: Policy> Runner<T, F, P> {
         if had_camera && let Some(t) = self.cam_taken_at.take() {
             self.latency.record(t.elapsed().as_micros() as u64);
         }
+        if let Some(d) = report.decision {
+            self.inference.record(u64::from(d.inference_us));
+        }
         self.stats.ticks += 1;
         self.last_report = Some(report);
         report
@@ -468,8 +478,9 @@ impl<T: Transport, F: FrameSource, P: Policy> Runner<T, F, P> {
         if let Some(t) = self.cam_taken_at.take() {
             self.latency.record(t.elapsed().as_micros() as u64);
         }
-        if r.decision.is_some() {
+        if let Some(d) = r.decision {
             self.stats.decided_on_arrival += 1;
+            self.inference.record(u64::from(d.inference_us));
         }
         let state = self.control.supervisor().state();
         log_transition(self.logged_state, state, self.control.supervisor());
@@ -503,7 +514,11 @@ impl<T: Transport, F: FrameSource, P: Policy> Runner<T, F, P> {
             self.wait_monotonic(wait);
         }
         let now = self.mono.now_us();
-        if now > deadline.saturating_add(self.period_us) && self.stats.ticks > 0 {
+        if self.stats.ticks == 0 {
+            // The schedule starts at the first tick, not when the runner was built (start-up
+            // between the two is not a missed deadline).
+            self.next_tick_us = now + self.period_us;
+        } else if now > deadline.saturating_add(self.period_us) {
             self.stats.overruns += 1;
             self.control.note_overrun();
             self.next_tick_us = now + self.period_us;

@@ -22,6 +22,7 @@ use std::time::{Duration, Instant};
 use omnidrive_firmware::config::{ClockMode, Config};
 use omnidrive_firmware::frame_source::shared::shared_frames;
 use omnidrive_firmware::model::{ModelPolicy, verify};
+use omnidrive_firmware::realtime::{self, RealtimeReport};
 use omnidrive_firmware::runner::{LatencyHistogram, RunStats, Runner};
 use omnidrive_firmware::transport::inproc::InProcessBus;
 use omnidrive_runtime::control::ControlLoop;
@@ -82,6 +83,12 @@ pub struct SoakReport {
     pub rss_kib: Vec<(f64, u64)>,
     /// Firmware state at the end.
     pub final_state: Option<FwState>,
+    /// Inference time per decision as the firmware's policy measured it.
+    pub inference: LatencyHistogram,
+    /// Whether frames were decided on arrival (`clock.decide_on_arrival`) or on the tick.
+    pub decide_on_arrival: bool,
+    /// What `[realtime]` achieved on the firmware thread.
+    pub realtime: RealtimeReport,
 }
 
 impl SoakReport {
@@ -168,7 +175,8 @@ pub fn run_soak(cfg: &Config, blob: &[u8], opts: &SoakOptions, mut progress: imp
     let sim_bus = bus.endpoint();
     let (publisher, source) = shared_frames(cfg.frames.width, cfg.frames.height);
     let period_us = u64::from(cfg.clock.control_period_ms) * 1000;
-    let mut runner = Runner::new(control, fw_bus, source, ClockMode::Monotonic, period_us, cfg.frames.width, cfg.frames.height);
+    let mut runner = Runner::new(control, fw_bus, source, ClockMode::Monotonic, period_us, cfg.frames.width, cfg.frames.height)
+        .with_decide_on_arrival(cfg.clock.decide_on_arrival);
     let mut sim = sim_for(cfg, sim_bus)?;
     let stop_fw = AtomicBool::new(false);
     let stop_sim = AtomicBool::new(false);
@@ -182,10 +190,13 @@ pub fn run_soak(cfg: &Config, blob: &[u8], opts: &SoakOptions, mut progress: imp
 
     std::thread::scope(|s| -> HilResult<SoakReport> {
         let stop_ref = &stop_fw;
+        let rt_cfg = &cfg.realtime;
         let fw = s.spawn(move || {
+            // As the firmware binary does: last before the loop, on the loop's thread.
+            let rt = realtime::apply(rt_cfg);
             while runner.step(stop_ref).is_some() {}
             runner.shutdown();
-            runner
+            (runner, rt)
         });
         let mut pacer = SharedPacer(&clock);
         // 1. arm (up to 3 s) and switch to auto.
@@ -248,7 +259,7 @@ pub fn run_soak(cfg: &Config, blob: &[u8], opts: &SoakOptions, mut progress: imp
         let wall_s = (clock.now_us() - t0) as f64 * 1e-6;
         let final_state = sim.last_status.map(|s| s.state);
         stop_fw.store(true, Ordering::Relaxed);
-        let runner = fw.join().map_err(|_| HilError::Setup("soak: the firmware thread panicked".into()))?;
+        let (runner, realtime) = fw.join().map_err(|_| HilError::Setup("soak: the firmware thread panicked".into()))?;
         let (e2e_us, unanswered) = match_answers(&cam.published, &probs_at);
         Ok(SoakReport {
             wall_s,
@@ -261,6 +272,9 @@ pub fn run_soak(cfg: &Config, blob: &[u8], opts: &SoakOptions, mut progress: imp
             frames_unanswered: unanswered,
             rss_kib: rss,
             final_state,
+            inference: runner.inference().clone(),
+            decide_on_arrival: cfg.clock.decide_on_arrival,
+            realtime,
         })
     })
 }
