@@ -134,8 +134,69 @@ fn overlap(i: usize, unit: u64, a: u64, b: u64) -> u64 {
     ((i as u64 + 1) * unit).min(b) - (i as u64 * unit).max(a)
 }
 
+/// Source columns one pass over an output row handles at once: the column sums live in a
+/// stack buffer of `3 · CHUNK_SRC` u32 (3 KiB, small enough for a microcontroller's stack).
+const CHUNK_SRC: usize = 256;
+
+/// The crop and output sizes of one preprocessing call.
+struct Geometry {
+    x0: usize,
+    y0: usize,
+    cw: usize,
+    oh: usize,
+    ow: usize,
+    /// Per model channel: value = weighted sum · `scale[k]` + `offset[k]` in f64, rounded
+    /// once to f32 (the box mean and the normalisation folded into one affine map: no
+    /// division per pixel).
+    scale: [f64; 3],
+    offset: [f64; 3],
+}
+
+/// The weighted sums (R, G, B) of output pixel `(row, ox)`'s source window, pixel by pixel:
+/// the path for output pixels wider than [`CHUNK_SRC`] source columns.
+fn window_sum(frame: &Frame<'_>, g: &Geometry, row: (u64, u64, usize, usize), ox: usize) -> [u64; 3] {
+    let (ay, by, ylo, yhi) = row;
+    let (uy, ux) = (g.oh as u64, g.ow as u64);
+    let ax = (ox * g.cw) as u64;
+    let bx = ax + g.cw as u64;
+    let (xlo, xhi) = ((ax / ux) as usize, bx.div_ceil(ux) as usize);
+    let mut acc = [0u64; 3];
+    for y in ylo..yhi {
+        let wy = overlap(y, uy, ay, by);
+        let row_start = (g.y0 + y) * frame.stride + 3 * (g.x0 + xlo);
+        let px = &frame.data[row_start..row_start + 3 * (xhi - xlo)];
+        for (i, p) in px.chunks_exact(3).enumerate() {
+            let w = wy * overlap(xlo + i, ux, ax, bx);
+            for k in 0..3 {
+                acc[k] += w * p[k] as u64;
+            }
+        }
+    }
+    acc
+}
+
+/// Normalises output pixel `(oy, ox)` from its weighted sums and stores it in the model's
+/// layout and channel order.
+#[inline(always)]
+fn write_pixel(spec: &InputSpec, order: &[usize; 3], g: &Geometry, out: &mut [f32], oy: usize, ox: usize, acc: [u64; 3]) {
+    let dst = if spec.transpose_hw { ox * g.oh + oy } else { oy * g.ow + ox };
+    for (k, &src_k) in order.iter().enumerate() {
+        out[dst * 3 + k] = (acc[src_k] as f64 * g.scale[k] + g.offset[k]) as f32;
+    }
+}
+
 /// Writes the model input for `frame` into `out` (`spec.tensor_shape()` elements).
+///
+/// Two passes per output row, both over contiguous memory: the source rows of the row are
+/// summed column by column with their vertical weights into a small stack buffer (this
+/// loop vectorises), then each output pixel takes its horizontal weights over those column
+/// sums. Integer weights make this exactly the per-window box filter.
 pub fn preprocess(spec: &InputSpec, frame: &Frame<'_>, out: &mut [f32]) -> Result<(), FrameError> {
+    preprocess_impl(spec, frame, out)
+}
+
+#[inline(always)]
+fn preprocess_impl(spec: &InputSpec, frame: &Frame<'_>, out: &mut [f32]) -> Result<(), FrameError> {
     check_frame(frame)?;
     let (oh, ow) = (spec.height as usize, spec.width as usize);
     let needed = oh * ow * 3;
@@ -162,45 +223,87 @@ pub fn preprocess(spec: &InputSpec, frame: &Frame<'_>, out: &mut [f32]) -> Resul
         ChannelOrder::Rgb => [0, 1, 2],
         ChannelOrder::Bgr => [2, 1, 0],
     };
+    let (scale, offset) = affine(&spec.normalisation, inv_total);
+    let geo = Geometry { x0, y0, cw, oh, ow, scale, offset };
+    let mut colsum = [0u32; 3 * CHUNK_SRC];
     for oy in 0..oh {
         let ay = (oy * ch) as u64;
         let by = ay + ch as u64;
         let (ylo, yhi) = ((ay / uy) as usize, by.div_ceil(uy) as usize);
-        let (mut ax, mut xlo, mut xhi) = (0u64, 0usize, 0usize);
-        for ox in 0..ow {
-            let bx = ax + cw as u64;
-            while (xhi as u64) * ux < bx {
-                xhi += 1;
+        let mut ox0 = 0;
+        while ox0 < ow {
+            // The widest run of output columns whose source columns fit the scratch.
+            let xlo0 = ox0 * cw / ow;
+            let mut ox1 = ox0 + 1;
+            while ox1 < ow && ((ox1 + 1) * cw).div_ceil(ow) - xlo0 <= CHUNK_SRC {
+                ox1 += 1;
             }
-            let mut acc = [0u64; 3];
-            for y in ylo..yhi {
-                let wy = overlap(y, uy, ay, by);
-                let row_start = (y0 + y) * frame.stride + 3 * (x0 + xlo);
-                let px = &frame.data[row_start..row_start + 3 * (xhi - xlo)];
-                let mut rs = [0u64; 3];
-                for (i, p) in px.chunks_exact(3).enumerate() {
-                    let wx = overlap(xlo + i, ux, ax, bx);
-                    rs[0] += wx * p[0] as u64;
-                    rs[1] += wx * p[1] as u64;
-                    rs[2] += wx * p[2] as u64;
-                }
-                for k in 0..3 {
-                    acc[k] += wy * rs[k];
-                }
+            let n = (ox1 * cw).div_ceil(ow) - xlo0;
+            if n > CHUNK_SRC {
+                // One output pixel wider than the scratch (a > 256:1 downscale).
+                let acc = window_sum(frame, &geo, (ay, by, ylo, yhi), ox0);
+                write_pixel(spec, &order, &geo, out, oy, ox0, acc);
+                ox0 += 1;
+                continue;
             }
-            let dst = if spec.transpose_hw {
-                ox * oh + oy
-            } else {
-                oy * ow + ox
+            // Vertical pass: the chunk's source columns summed over this output row's
+            // source rows with their weights (u32: a column sum is at most ch·255). Rows
+            // strictly inside the span all weigh `uy`: they are added first and multiplied
+            // once; only the first and last rows carry their own (partial) weights.
+            let cols = &mut colsum[..3 * n];
+            let row = |y: usize| {
+                let start = (y0 + y) * frame.stride + 3 * (x0 + xlo0);
+                &frame.data[start..start + 3 * n]
             };
-            for (k, &src_k) in order.iter().enumerate() {
-                let p = (acc[src_k] as f64 * inv_total) as f32;
-                out[dst * 3 + k] = normalise(&spec.normalisation, k, p);
+            if yhi - ylo == 1 {
+                let w = (by - ay) as u32;
+                for (c, &p) in cols.iter_mut().zip(row(ylo)) {
+                    *c = w * p as u32;
+                }
+            } else {
+                cols.fill(0);
+                for y in ylo + 1..yhi - 1 {
+                    for (c, &p) in cols.iter_mut().zip(row(y)) {
+                        *c += p as u32;
+                    }
+                }
+                let (wt, wb) = (overlap(ylo, uy, ay, by) as u32, overlap(yhi - 1, uy, ay, by) as u32);
+                let (top, bot) = (row(ylo), row(yhi - 1));
+                for ((c, &t), &b) in cols.iter_mut().zip(top).zip(bot) {
+                    *c = *c * uy as u32 + wt * t as u32 + wb * b as u32;
+                }
             }
-            ax = bx;
-            while ((xlo + 1) as u64) * ux <= ax {
-                xlo += 1;
+            // Horizontal pass over the column sums, the same way: first and last column
+            // with their weights, the ones between with `ux`. Integer weights make every
+            // sum exactly the per-window one, so the result is bit for bit the same.
+            for ox in ox0..ox1 {
+                let ax = (ox * cw) as u64;
+                let bx = ax + cw as u64;
+                let (xlo, xhi) = ((ax / ux) as usize, bx.div_ceil(ux) as usize);
+                let at = |x: usize| &cols[3 * (x - xlo0)..3 * (x - xlo0) + 3];
+                let mut acc = [0u64; 3];
+                if xhi - xlo == 1 {
+                    let c = at(xlo);
+                    for k in 0..3 {
+                        acc[k] = (bx - ax) * c[k] as u64;
+                    }
+                } else {
+                    let mut mid = [0u64; 3];
+                    for x in xlo + 1..xhi - 1 {
+                        let c = at(x);
+                        for k in 0..3 {
+                            mid[k] += c[k] as u64;
+                        }
+                    }
+                    let (wf, wl) = (overlap(xlo, ux, ax, bx), overlap(xhi - 1, ux, ax, bx));
+                    let (f, l) = (at(xlo), at(xhi - 1));
+                    for k in 0..3 {
+                        acc[k] = mid[k] * ux + wf * f[k] as u64 + wl * l[k] as u64;
+                    }
+                }
+                write_pixel(spec, &order, &geo, out, oy, ox, acc);
             }
+            ox0 = ox1;
         }
     }
     if let Normalisation::PerFrame { eps } = spec.normalisation {
@@ -238,14 +341,25 @@ fn standardise_channels(out: &mut [f32], eps: f32) {
     }
 }
 
-/// Maps an area-averaged pixel value `p` (0..255) of model channel `k`, computed in the same
-/// order of operations as PyTorch's `(x / 255 - mean) / std`.
-fn normalise(n: &Normalisation, k: usize, p: f32) -> f32 {
+/// The affine map (scale, offset) per model channel from a window's weighted sum to the
+/// model's input value, `inv_total` = 1 / (sum of the weights). Raw grey levels (`Raw255`,
+/// and `PerFrame` before [`standardise_channels`]) are `sum · inv_total` exactly as before;
+/// `Unit` and `MeanStd` fold `(p / 255 − mean) / std` into the same multiply-add in f64,
+/// which rounds once instead of after each f32 operation (within an f32 ulp of PyTorch's
+/// `(x / 255 − mean) / std`).
+fn affine(n: &Normalisation, inv_total: f64) -> ([f64; 3], [f64; 3]) {
     match n {
-        Normalisation::Raw255 => p,
-        Normalisation::Unit => p / 255.0,
-        Normalisation::MeanStd { mean, std } => (p / 255.0 - mean[k]) / std[k],
-        // grey levels now; `standardise_channels` maps them once the whole frame is known
-        Normalisation::PerFrame { .. } => p,
+        Normalisation::Raw255 | Normalisation::PerFrame { .. } => ([inv_total; 3], [0.0; 3]),
+        Normalisation::Unit => ([inv_total / 255.0; 3], [0.0; 3]),
+        Normalisation::MeanStd { mean, std } => {
+            let mut scale = [0.0; 3];
+            let mut offset = [0.0; 3];
+            for k in 0..3 {
+                let s = f64::from(std[k]);
+                scale[k] = inv_total / (255.0 * s);
+                offset[k] = -f64::from(mean[k]) / s;
+            }
+            (scale, offset)
+        }
     }
 }

@@ -313,3 +313,47 @@ fn per_frame_normalisation_removes_exposure_and_white_balance() {
     preprocess(&InputSpec::rgb(4, 4, Normalisation::PER_FRAME), &Frame::rgb8(&flat, w, h), &mut a).unwrap();
     assert!(a.iter().all(|v| *v == 0.0));
 }
+
+/// The area mean of output pixel `(ox, oy)` computed independently, in f64 source
+/// coordinates: output pixel `o` of `n_out` covers `[o·n_in/n_out, (o+1)·n_in/n_out)`.
+fn reference_box(data: &[u8], w: usize, h: usize, ow: usize, oh: usize, ox: usize, oy: usize, k: usize) -> f64 {
+    let span = |o: usize, n_in: usize, n_out: usize| {
+        (o as f64 * n_in as f64 / n_out as f64, (o + 1) as f64 * n_in as f64 / n_out as f64)
+    };
+    let (xa, xb) = span(ox, w, ow);
+    let (ya, yb) = span(oy, h, oh);
+    let mut acc = 0.0;
+    for y in ya.floor() as usize..(yb.ceil() as usize).min(h) {
+        let wy = (y as f64 + 1.0).min(yb) - (y as f64).max(ya);
+        for x in xa.floor() as usize..(xb.ceil() as usize).min(w) {
+            let wx = (x as f64 + 1.0).min(xb) - (x as f64).max(xa);
+            acc += wy * wx * data[(y * w + x) * 3 + k] as f64;
+        }
+    }
+    acc / ((xb - xa) * (yb - ya))
+}
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig::with_cases(64))]
+    /// Any frame and output size, down- or upscaled, narrow chunks, wide chunks and output
+    /// pixels wider than the column scratch (> 256:1): the box filter's area mean.
+    #[test]
+    fn resize_is_the_area_mean_for_any_sizes(
+        w in 1usize..700, h in 1usize..40, ow in 1usize..70, oh in 1usize..9, seed in 0u64..1000,
+    ) {
+        let data = frame_bytes(w, h, |x, y, k| ((x as u64 * 2654435761 ^ y as u64 * 40503 ^ k as u64 * 977 ^ seed) % 256) as u8);
+        let spec = InputSpec::rgb(oh as u32, ow as u32, Normalisation::Raw255);
+        let mut out = vec![0.0; oh * ow * 3];
+        preprocess(&spec, &Frame::rgb8(&data, w, h), &mut out).unwrap();
+        for oy in 0..oh {
+            for ox in 0..ow {
+                for k in 0..3 {
+                    let want = reference_box(&data, w, h, ow, oh, ox, oy, k);
+                    let got = out[(oy * ow + ox) * 3 + k] as f64;
+                    proptest::prop_assert!((got - want).abs() <= 1e-4 * want.max(1.0),
+                        "{w}x{h} -> {ow}x{oh} at ({ox}, {oy}, {k}): {got} vs {want}");
+                }
+            }
+        }
+    }
+}

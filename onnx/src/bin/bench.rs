@@ -45,6 +45,9 @@ use ort::value::Tensor;
 
 type Res<T> = Result<T, Box<dyn std::error::Error>>;
 
+/// The engine name of the preprocessing timing (640×480 RGB8 → the model's input).
+const PREPROCESS_VGA: &str = "preprocess 640x480";
+
 #[derive(Debug, Clone, Copy)]
 struct Stats {
     median_s: f64,
@@ -313,6 +316,9 @@ fn main() -> Res<()> {
             std::cell::RefCell::new(t.state()?)
         };
 
+        // The firmware's preprocessing of a VGA camera frame into this model's input.
+        let vga = noise_frames(480, 640, 1, 11).remove(0);
+        let vga_frame = omnidrive_runtime::Frame::rgb8(&vga.rgb, vga.width, vga.height);
         let mut engines: Vec<Engine<'_>> = Vec::new();
         for (k, variant) in simd.iter().enumerate() {
             let (arena, model, input) = (&arenas[k], &model, &input);
@@ -336,6 +342,18 @@ fn main() -> Res<()> {
                 || Ok(()),
                 move || {
                     std::hint::black_box(model.infer(frame, &mut arena.borrow_mut()).map_err(|e| e.to_string())?);
+                    Ok(())
+                },
+            ));
+        }
+        {
+            let (arena, model, vga_frame) = (&arenas[0], &model, &vga_frame);
+            engines.push(Engine::new(
+                PREPROCESS_VGA,
+                || Ok(()),
+                move || {
+                    model.preprocess(vga_frame, &mut arena.borrow_mut()).map_err(|e| e.to_string())?;
+                    std::hint::black_box(&arena);
                     Ok(())
                 },
             ));
@@ -387,7 +405,15 @@ fn main() -> Res<()> {
     };
     let mut json_models = Vec::new();
     let mut failures = Vec::new();
-    for r in &rows {
+    let mut json_pre = Vec::new();
+    for r in rows.iter().filter(|r| r.engine == PREPROCESS_VGA) {
+        json_pre.push(serde_json::json!({
+            "model": r.model, "frame": "640x480 RGB8",
+            "median_ms": r.s.median_s * 1e3, "min_ms": r.s.min_s * 1e3,
+            "repeat_medians_ms": r.repeat_medians.iter().map(|v| v * 1e3).collect::<Vec<_>>(),
+        }));
+    }
+    for r in rows.iter().filter(|r| r.engine != PREPROCESS_VGA) {
         let gf = 2.0 * r.macs as f64 / r.s.median_s / 1e9;
         let speedup = ort_median(&r.model) / r.s.median_s;
         println!(
@@ -436,12 +462,23 @@ fn main() -> Res<()> {
                 "interleaved": true, "input_restored_before_each_run": true,
             },
             "rows": json_models,
+            "preprocess": json_pre,
             "max_slowdown": max_slowdown,
             "failures": failures,
         });
         std::fs::write(path, serde_json::to_string_pretty(&doc)?)?;
         println!("\njson: {}", path.display());
     }
+    println!();
+    for r in rows.iter().filter(|r| r.engine == PREPROCESS_VGA) {
+        println!(
+            "{}: preprocessing a 640x480 RGB8 frame into its input: median {:.3} ms, min {:.3} ms",
+            r.model,
+            r.s.median_s * 1e3,
+            r.s.min_s * 1e3
+        );
+    }
+    let rows: Vec<Row> = rows.into_iter().filter(|r| r.engine != PREPROCESS_VGA).collect();
     plot_rows(&plot, &rows, repeats * iters)?;
     println!("plot: {}", plot.display());
     if !failures.is_empty() {
