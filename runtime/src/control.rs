@@ -29,6 +29,11 @@
 //!    `Fw_Status`, `Fw_Counters`, `Fw_Odometry` (+ `Fw_Model_Info` every tenth period);
 //!    an extra `Fw_Status` goes out on the tick a step finishes.
 //!
+//! Between ticks, [`ControlLoop::on_camera`] takes a camera frame the moment it arrives
+//! (the Linux firmware on its monotonic clock): step 3 and, when the decision starts a
+//! motion, steps 4–5 run right then and the three `Set_Input_Vel` go out with the
+//! decision's `Fw_Action_Probs`; supervision and periodic telemetry stay on the tick.
+//!
 //! [`ControlLoop::shutdown`] writes zero setpoints and `Set_Axis_State(IDLE)` for every
 //! wheel (SIGTERM path).
 

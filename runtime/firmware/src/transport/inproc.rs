@@ -63,8 +63,11 @@ impl Queue {
     /// Queues `e` (or counts it dropped when full) and raises the signal.
     fn deliver(&mut self, e: RxEvent, cap: usize) {
         if self.events.len() < cap {
+            // Level-triggered: only the empty → non-empty step needs the syscall.
+            if self.events.is_empty() {
+                self.raise();
+            }
             self.events.push_back(e);
-            self.raise();
         } else {
             self.dropped += 1;
         }
@@ -294,4 +297,32 @@ mod tests {
         assert_eq!(rx.recv(Duration::from_millis(30)).unwrap(), None);
         assert!(start.elapsed() >= Duration::from_millis(30));
     }
+
+    #[test]
+    fn ready_fd_is_readable_exactly_while_events_wait() {
+        use crate::readiness::wait_readable;
+        let bus = InProcessBus::new(8);
+        let mut rx = bus.endpoint();
+        let mut tx = bus.endpoint();
+        let fd = rx.ready_fd().expect("an eventfd");
+        let readable = || wait_readable([fd], Duration::ZERO).unwrap()[0];
+        assert!(!readable());
+        tx.send(&frame(1, 1)).unwrap();
+        tx.send(&frame(2, 2)).unwrap();
+        assert!(readable());
+        assert!(rx.recv(Duration::ZERO).unwrap().is_some());
+        assert!(readable(), "one event still queued");
+        assert!(rx.recv(Duration::ZERO).unwrap().is_some());
+        assert!(!readable());
+        // A receive fault wakes the waiter, which then sees the error.
+        rx.set_rx_fault(true);
+        assert!(readable());
+        assert!(rx.recv(Duration::ZERO).is_err());
+        rx.set_rx_fault(false);
+        assert!(rx.recv(Duration::ZERO).unwrap().is_none());
+        assert!(!readable());
+        // The sender's own endpoint sees nothing (no echo).
+        assert!(!wait_readable([tx.ready_fd().unwrap()], Duration::ZERO).unwrap()[0]);
+    }
+
 }
