@@ -121,14 +121,7 @@ impl Rig {
                 k += 1;
             }
         }
-        self.seq += 1;
-        let cam = CameraFrame {
-            rgb: &RGB,
-            width: 4,
-            height: 2,
-            sequence: self.seq,
-            timestamp_us: self.now,
-        };
+        let cam = self.next_camera(self.now);
         let mut out = OutFrames::new();
         let r = self.cl.tick(
             self.now,
@@ -138,34 +131,24 @@ impl Rig {
             },
             &mut out,
         );
-        let mut answers = [None; 8];
-        let mut a = 0;
-        self.nodes.deliver(self.now, out.iter(), &mut |f| {
-            answers[a] = Some(f);
-            a += 1;
-        });
-        for f in answers.into_iter().flatten() {
-            self.push(f);
-        }
-        self.last_out = out;
+        self.deliver(self.now, out);
         r
     }
 
-    /// A camera frame `after_us` into the current tick, decided on arrival
-    /// ([`ControlLoop::on_camera`]); the axes take what it wrote.
-    fn camera_now(&mut self, after_us: u64) -> CameraReport {
-        assert!(after_us < TICK_US);
-        let now = self.now + after_us;
+    /// The next camera frame (a new sequence number), taken at `at_us`.
+    fn next_camera(&mut self, at_us: u64) -> CameraFrame<'static> {
         self.seq += 1;
-        let cam = CameraFrame {
+        CameraFrame {
             rgb: &RGB,
             width: 4,
             height: 2,
             sequence: self.seq,
-            timestamp_us: now,
-        };
-        let mut out = OutFrames::new();
-        let r = self.cl.on_camera(now, cam, &mut out);
+            timestamp_us: at_us,
+        }
+    }
+
+    /// The axes take the loop's frames; their answers wait in the inbox for the next tick.
+    fn deliver(&mut self, now: u64, out: OutFrames) {
         let mut answers = [None; 8];
         let mut a = 0;
         self.nodes.deliver(now, out.iter(), &mut |f| {
@@ -176,6 +159,17 @@ impl Rig {
             self.push(f);
         }
         self.last_out = out;
+    }
+
+    /// A camera frame `after_us` into the current tick, decided on arrival
+    /// ([`ControlLoop::on_camera`]); the axes take what it wrote.
+    fn camera_now(&mut self, after_us: u64) -> CameraReport {
+        assert!(after_us < TICK_US);
+        let now = self.now + after_us;
+        let cam = self.next_camera(now);
+        let mut out = OutFrames::new();
+        let r = self.cl.on_camera(now, cam, &mut out);
+        self.deliver(now, out);
         r
     }
 
