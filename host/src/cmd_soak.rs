@@ -182,15 +182,9 @@ fn realtime_line(r: &RealtimeReport) -> String {
 fn report_json(r: &SoakReport) -> serde_json::Value {
     let l = &r.firmware_latency;
     let inf = &r.inference;
-    let cpu = std::fs::read_to_string("/proc/cpuinfo").ok().and_then(|c| {
-        c.lines()
-            .find(|l| l.starts_with("model name"))
-            .and_then(|l| l.split(':').nth(1))
-            .map(|v| v.trim().to_string())
-    });
     serde_json::json!({
         "machine": {
-            "cpu": cpu,
+            "cpu": omnidrive_runtime::bench::cpu_model(),
             "logical_cpus": std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
             "arch": std::env::consts::ARCH,
         },

@@ -124,6 +124,21 @@ pub fn bench_blob(
     Ok(bench_model(&model, isa, warmup, repeats)?)
 }
 
+/// The CPU's model name from `/proc/cpuinfo` (`model name` on x86, `Model` on ARM
+/// boards), else the architecture: the machine line of every benchmark report.
+pub fn cpu_model() -> std::string::String {
+    use std::string::ToString;
+    std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("model name") || l.starts_with("Model"))
+                .and_then(|l| l.split(':').nth(1))
+                .map(|v| v.trim().to_string())
+        })
+        .unwrap_or_else(|| std::env::consts::ARCH.to_string())
+}
+
 /// Measured single-core peak of fused multiply-adds for `isa`, GFLOP/s (2 FLOP per lane per
 /// FMA), from a loop of independent FMA chains that never touches memory.
 pub fn fma_peak_gflops(isa: Isa) -> f64 {

@@ -38,6 +38,7 @@ use omnidrive_onnx::ort::onnx_inputs;
 #[cfg(feature = "tract")]
 use omnidrive_onnx::tract_ref::TractModel;
 use omnidrive_onnx::{CompileOptions, compile_file};
+use omnidrive_runtime::bench::cpu_model;
 use omnidrive_runtime::{Isa, Model};
 use ort::session::Session;
 use ort::session::builder::GraphOptimizationLevel;
@@ -167,18 +168,6 @@ fn find_ort_lib(root: &Path) -> Res<PathBuf> {
         )
         .into()
     })
-}
-
-fn cpu_model() -> String {
-    std::fs::read_to_string("/proc/cpuinfo")
-        .ok()
-        .and_then(|s| {
-            s.lines()
-                .find(|l| l.starts_with("model name") || l.starts_with("Model"))
-                .and_then(|l| l.split(':').nth(1))
-                .map(|v| v.trim().to_string())
-        })
-        .unwrap_or_else(|| std::env::consts::ARCH.to_string())
 }
 
 struct Row {

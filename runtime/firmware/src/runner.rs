@@ -358,13 +358,7 @@ impl<T: Transport, F: FrameSource, P: Policy> Runner<T, F, P> {
 
     fn tick_inner(&mut self, now_us: u64) -> TickReport {
         let camera = match (self.cam_fresh, self.cam_meta) {
-            (true, Some(m)) => Some(CameraFrame {
-                rgb: &self.cam[..m.width as usize * m.height as usize * 3],
-                width: m.width as u32,
-                height: m.height as u32,
-                sequence: m.sequence,
-                timestamp_us: m.timestamp_us,
-            }),
+            (true, Some(m)) => Some(camera_view(&self.cam, m)),
             _ => None,
         };
         let had_camera = camera.is_some();
@@ -465,15 +459,8 @@ impl<T: Transport, F: FrameSource, P: Policy> Runner<T, F, P> {
     fn decide_now(&mut self, now_us: u64) {
         let Some(m) = self.cam_meta else { return };
         self.cam_fresh = false;
-        let camera = CameraFrame {
-            rgb: &self.cam[..m.width as usize * m.height as usize * 3],
-            width: m.width as u32,
-            height: m.height as u32,
-            sequence: m.sequence,
-            timestamp_us: m.timestamp_us,
-        };
         let mut out = OutFrames::new();
-        let r = self.control.on_camera(now_us, camera, &mut out);
+        let r = self.control.on_camera(now_us, camera_view(&self.cam, m), &mut out);
         self.send_all(now_us, &out);
         if let Some(t) = self.cam_taken_at.take() {
             self.latency.record(t.elapsed().as_micros() as u64);
@@ -662,6 +649,17 @@ impl<T: Transport, F: FrameSource, P: Policy> Runner<T, F, P> {
         let mut out = OutFrames::new();
         self.control.shutdown(now, &mut out);
         self.send_all(now, &out);
+    }
+}
+
+/// The frame in the runner's camera buffer as the control loop takes it.
+fn camera_view(cam: &[u8], m: FrameMeta) -> CameraFrame<'_> {
+    CameraFrame {
+        rgb: &cam[..m.width as usize * m.height as usize * 3],
+        width: m.width as u32,
+        height: m.height as u32,
+        sequence: m.sequence,
+        timestamp_us: m.timestamp_us,
     }
 }
 
