@@ -252,10 +252,13 @@ mod lockstep_guard {
     #[test]
     fn a_lost_sync_source_latches_and_keeps_ticking_on_the_wall_clock() {
         let blob = colour_model();
+        // Taken before the rig, whose arming sends the last sync: the silence the runner
+        // measures starts after t0, so at least 50 ms of wall time pass before SyncLost,
+        // however long the set-up takes (a lower bound only; emulation makes it longer).
+        let t0 = std::time::Instant::now();
         let mut rig = driving_rig(&blob);
         rig.runner.set_lockstep_guard(LockstepGuard { sync_timeout_us: Some(50_000), ..LockstepGuard::default() });
         // No sync at all: after 50 ms of wall-clock silence the loop ticks by itself.
-        let t0 = std::time::Instant::now();
         let r = rig.runner.step(&rig.stop).unwrap();
         assert!(t0.elapsed() >= std::time::Duration::from_millis(50));
         assert!(matches!(r.state, State::Fault(Fault::Clock(ClockFault::SyncLost { silent_us })) if silent_us > 50_000));
