@@ -1,13 +1,16 @@
 #!/usr/bin/env bash
-# omnidrive-sim datasets read back with numpy: the Rust test writes TR, TC (grid walker)
-# and merged datasets, then pytest checks shapes and dtypes against robotics-rl-srl's.
+# The simulator from Python. The Rust test writes TR, TC (grid walker), TE (training
+# randomisation) and merged datasets; pytest checks them against robotics-rl-srl's layout
+# with numpy, replays TR and TE through the omnidrive_sim extension (rewards, states and
+# frames must match), and runs the gymnasium envs (env checker, seeding, vector env).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 out=$(mktemp -d)
 trap 'rm -rf "$out"' EXIT
 OMNIDRIVE_SIM_DATASET_OUT="$out" cargo test --locked -q -p omnidrive-sim --test dataset writes_robotics_rl_srl_layout
 set +e
-OMNIDRIVE_SIM_DATASET="$out" "${OMNIDRIVE_PYTHON:-.venv/bin/python}" -m pytest -q sim-harness/tests/python
+OMNIDRIVE_SIM_DATASET="$out" "${OMNIDRIVE_PYTHON:-.venv/bin/python}" -m pytest -q -p no:cacheprovider \
+  sim-harness/tests/python host/python/tests/test_sim.py
 rc=$?
 set -e
 if [ "$rc" -eq 5 ]; then

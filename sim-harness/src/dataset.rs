@@ -38,11 +38,11 @@ use serde_json::json;
 
 use crate::arena::{Action, Point2};
 use crate::env::{Env, EnvConfig};
-use crate::episode::scene_of;
 use crate::error::{SimError, SimResult};
 use crate::eval::EvalPolicy;
+use crate::image_env::{ImageEnv, ImageEnvConfig};
 use crate::npy_text::UnicodeArray;
-use crate::render::{Frame, Look, RenderConfig, Renderer};
+use crate::render::{Frame, Look, RenderConfig};
 use crate::randomize::Randomization;
 use crate::rng::SimRng;
 use crate::task::Task;
@@ -289,21 +289,13 @@ fn record(
     }
     prepare_dir(&cfg.dir)?;
     let name = dataset_name(&cfg.dir);
-    // renderers[0]: the dataset's look; renderers[1]: the procedural look that domain
-    // randomisation mixes in (only when the dataset's look is another one)
-    let mut renderers = vec![Renderer::new(look, cfg.render)?];
-    let mix_procedural = cfg
-        .randomization
-        .is_some_and(|r| r.procedural_mix > 0.0 && look.name != "procedural");
-    if mix_procedural {
-        renderers.push(Renderer::new(&Look::procedural(), cfg.render)?);
-    }
-    let mut frame = renderers[0].new_frame();
-    let mut episode_draws = Vec::new();
     let env_cfg = EnvConfig {
         short_episodes: cfg.short_episodes,
         ..EnvConfig::new(cfg.task)
     };
+    let view_cfg = ImageEnvConfig { env: env_cfg, render: cfg.render, randomization: cfg.randomization };
+    let mut view = ImageEnv::new(look, view_cfg, cfg.seed)?;
+    let mut episode_draws = Vec::new();
     let mut random = RandomPolicy;
     let walker = GridWalker::default();
     let mut cols = Columns::default();
@@ -312,91 +304,55 @@ fn record(
     let mut reward_sum = 0.0;
     for ep in 0..cfg.episodes {
         let seed = cfg.seed.wrapping_add(ep as u64);
-        let mut env = Env::new(env_cfg, seed)?;
         if cfg.mode == SamplingMode::GridWalker {
-            let object = env.world().object;
-            env = Env::with_positions(env_cfg, seed, WALKER_START, object)?;
+            let object = Env::new(env_cfg, seed)?.world().object;
+            view.reset_at(seed, WALKER_START, object)?;
+        } else {
+            view.reset(seed)?;
         }
         if let Some(d) = driver.as_deref_mut() {
             d.reset();
         }
         let mut rng = SimRng::from_seed(seed).fork(0xDA7A);
-        let mut render_rng = SimRng::from_seed(seed).fork(0xF4A3);
-        let object_scale = 1.0 + render_rng.normal() * 0.05;
-        // separate stream: randomisation changes the pixels, never the trajectory
-        let mut dr_rng = SimRng::from_seed(seed).fork(0xD0_4A11);
-        let draw = cfg
-            .randomization
-            .map(|r| r.draw_episode(&mut dr_rng, mix_procedural));
-        let renderer = &mut renderers[usize::from(draw.as_ref().is_some_and(|d| d.procedural))];
-        match &draw {
-            Some(d) => {
-                renderer.set_lab_noise_std(d.lab_noise_std)?;
-                renderer.set_distractors(&d.distractors)?;
-                episode_draws.push(draw_json(ep, seed, d));
-            }
-            None => {
-                renderer.set_lab_noise_std(cfg.render.lab_noise_std)?;
-                renderer.set_distractors(&[])?;
-            }
+        if let Some(d) = view.randomization_draw() {
+            episode_draws.push(draw_json(ep, seed, d));
         }
         let record = format!("record_{ep:03}");
         let rec_dir = cfg.dir.join(&record);
         fs::create_dir_all(&rec_dir).map_err(|e| SimError::io(&rec_dir, e))?;
-        let write_obs = |env: &Env,
-                         step: u32,
-                         cols: &mut Columns,
-                         frame: &mut Frame,
-                         renderer: &mut Renderer,
-                         render_rng: &mut SimRng,
-                         dr_rng: &mut SimRng|
-         -> SimResult<()> {
-            renderer.render(&scene_of(env, object_scale), render_rng, frame);
-            if let Some(d) = &draw {
-                d.frame_effects(dr_rng).apply(frame, dr_rng)?;
-            }
-            save_jpeg(
-                frame,
-                &rec_dir.join(format!("frame{step:06}.jpg")),
-                cfg.jpeg_quality,
-            )?;
+        let write_obs = |view: &ImageEnv, step: u32, cols: &mut Columns| -> SimResult<()> {
+            save_jpeg(view.frame(), &rec_dir.join(format!("frame{step:06}.jpg")), cfg.jpeg_quality)?;
+            let env = view.env();
             cols.paths.push(format!("{name}/{record}/frame{step:06}"));
             cols.states.push(env.world().reported.pos);
             cols.objects.push(env.world().object);
             Ok(())
         };
         cols.starts.push(true);
-        cols.targets.push(env.world().object);
-        write_obs(
-            &env,
-            0,
-            &mut cols,
-            &mut frame,
-            renderer,
-            &mut render_rng,
-            &mut dr_rng,
-        )?;
+        cols.targets.push(view.env().world().object);
+        write_obs(&view, 0, &mut cols)?;
         let mut step = 0u32;
         loop {
+            let env = view.env();
             let (probs, act) = match cfg.mode {
                 SamplingMode::OnPolicy => {
-                    let p = teacher.probabilities(&env);
+                    let p = teacher.probabilities(env);
                     (p, select(&p, cfg.selection, &mut rng))
                 }
                 SamplingMode::GridWalker => {
-                    let p = teacher.probabilities(&env);
+                    let p = teacher.probabilities(env);
                     (p, walker.action_at(env.steps()))
                 }
                 SamplingMode::Random => {
-                    let p = random.probabilities(&env);
+                    let p = random.probabilities(env);
                     (p, select(&p, Selection::Sample, &mut rng))
                 }
                 SamplingMode::Driven => {
-                    let p = teacher.probabilities(&env);
+                    let p = teacher.probabilities(env);
                     let Some(d) = driver.as_deref_mut() else {
                         unreachable!("checked at the top: mode Driven comes with a driver")
                     };
-                    let a = d.act(&frame, &env).map_err(|why| SimError::Dataset {
+                    let a = d.act(view.frame(), env).map_err(|why| SimError::Dataset {
                         path: cfg.dir.clone(),
                         reason: format!("driver `{}` at episode {ep}, step {step}: {why}", d.name()),
                     })?;
@@ -415,7 +371,7 @@ fn record(
             } else {
                 act
             };
-            let r = env.step(act)?;
+            let r = view.step(act)?;
             step += 1;
             done_steps += 1;
             progress(done_steps, total);
@@ -427,15 +383,7 @@ fn record(
                 break;
             }
             cols.starts.push(false);
-            write_obs(
-                &env,
-                step,
-                &mut cols,
-                &mut frame,
-                renderer,
-                &mut render_rng,
-                &mut dr_rng,
-            )?;
+            write_obs(&view, step, &mut cols)?;
         }
     }
     write_arrays(&cfg.dir, cfg.task, &cols)?;

@@ -13,6 +13,7 @@ pub mod episode;
 pub mod error;
 pub mod eval;
 pub mod hil;
+pub mod image_env;
 pub mod render;
 pub mod npy_text;
 pub mod perturb;

@@ -5,7 +5,8 @@ use std::path::PathBuf;
 use ndarray::{Array1, Array2};
 use ndarray_npy::NpzReader;
 use omnidrive_sim::dataset::{DatasetConfig, SamplingMode, merge_datasets, write_dataset};
-use omnidrive_sim::{Look, RenderConfig, SimError, Task};
+use omnidrive_sim::randomize::Randomization;
+use omnidrive_sim::{EscapeVariant, Look, RenderConfig, SimError, Task};
 
 fn tmp(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("omnidrive-ds-{}-{name}", std::process::id()));
@@ -53,6 +54,13 @@ fn writes_robotics_rl_srl_layout_and_merges() {
     )
     .unwrap();
     assert_eq!(sb.rows, 502);
+    // te_dr: escape with the training randomisation; test_python_sim.py replays it through
+    // the Python simulator (omnidrive_sim) and compares rewards, states and frames.
+    let te = DatasetConfig {
+        randomization: Some(Randomization::STANDARD),
+        ..small(base.join("te_dr"), Task::Escape(EscapeVariant::Paper), SamplingMode::OnPolicy)
+    };
+    assert_eq!(write_dataset(&te, &look, &mut |_, _| {}).unwrap().rows, 502);
 
     let mut npz =
         NpzReader::new(std::fs::File::open(a.join("preprocessed_data.npz")).unwrap()).unwrap();
