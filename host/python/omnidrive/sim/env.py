@@ -26,16 +26,33 @@ def observation_space(observation: str, size: int) -> spaces.Space:
     raise ValueError(f"observation={observation!r}: use one of {', '.join(OBSERVATIONS)}")
 
 
+def sim_kwargs(
+    task: str = "TR",
+    size: int = 64,
+    assets: Optional[str] = None,
+    randomize: bool = False,
+    short_episodes: bool = False,
+    max_steps: int = 251,
+) -> dict[str, Any]:
+    """The simulator options both envs take, normalised for ``omnidrive_sim`` (an unknown
+    option is a TypeError naming it)."""
+    return {
+        "task": str(task), "size": int(size), "assets": None if assets is None else str(assets),
+        "randomize": bool(randomize), "short_episodes": bool(short_episodes), "max_steps": int(max_steps),
+    }
+
+
 class OmniRobotEnv(gym.Env):
     """DisCoRL's OmniRobot: 4 discrete moves (0=+x, 1=-x, 2=+y, 3=-y) on a 2 m arena.
 
-    ``task``: TR (target reaching), TC (circling), TE (escape), TE-late. ``observation``:
-    "image" (the camera, uint8 ``size x size x 3``) or "state" (ground truth, float32
-    ``[robot x, robot y, object x, object y]``); ``info["state"]`` always holds the latter.
-    ``assets``: a folder with robotics-rl-srl's arena images for the original look
-    (default: the procedural look). ``randomize``: the bundled student's training
-    randomisation. Episodes end by truncation after ``max_steps`` (251, as the original),
-    or are terminated by the task itself with ``short_episodes``.
+    ``observation``: "image" (the camera, uint8 ``size x size x 3``) or "state" (ground truth,
+    float32 ``[robot x, robot y, object x, object y]``); ``info["state"]`` always holds the
+    latter. Simulator options (:func:`sim_kwargs`): ``task`` TR (target reaching), TC
+    (circling), TE (escape) or TE-late; ``size`` (64); ``assets``: a folder with
+    robotics-rl-srl's arena images for the original look (default: the procedural look);
+    ``randomize``: the bundled student's training randomisation; ``short_episodes``;
+    ``max_steps`` (251, as the original). Episodes end by truncation after ``max_steps``, or
+    are terminated by the task itself with ``short_episodes``.
 
     Seeding: ``reset(seed=s)`` seeds ``np_random``, from which every episode draws its
     simulator seed, so a seeded env repeats its episodes exactly.
@@ -43,28 +60,16 @@ class OmniRobotEnv(gym.Env):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 20}
 
-    def __init__(
-        self,
-        task: str = "TR",
-        size: int = 64,
-        observation: str = "image",
-        assets: Optional[str] = None,
-        randomize: bool = False,
-        short_episodes: bool = False,
-        max_steps: int = 251,
-        render_mode: Optional[str] = None,
-    ) -> None:
+    def __init__(self, observation: str = "image", render_mode: Optional[str] = None, **options: Any) -> None:
         super().__init__()
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode={render_mode!r}: use None or 'rgb_array'")
-        self.observation_space = observation_space(observation, int(size))
+        kwargs = sim_kwargs(**options)
+        self.observation_space = observation_space(observation, kwargs["size"])
         self.action_space = spaces.Discrete(4)
         self.observation = observation
         self.render_mode = render_mode
-        self.sim = omnidrive_sim.Env(
-            task=task, size=int(size), assets=None if assets is None else str(assets),
-            randomize=bool(randomize), short_episodes=bool(short_episodes), max_steps=int(max_steps),
-        )
+        self.sim = omnidrive_sim.Env(**kwargs)
         self._image: Optional[np.ndarray] = None
         self.episode_seed: Optional[int] = None
 

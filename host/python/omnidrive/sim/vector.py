@@ -11,13 +11,13 @@ from gymnasium.vector.utils import batch_space
 
 import omnidrive_sim
 
-from .env import observation_space
+from .env import observation_space, sim_kwargs
 
 
 class OmniRobotVectorEnv(VectorEnv):
     """``num_envs`` copies of :class:`~omnidrive.sim.env.OmniRobotEnv` in one Rust object.
 
-    Same keyword arguments as the single env. Autoreset is gymnasium's *same-step* mode: a
+    ``observation`` and the simulator options as the single env (:func:`~.env.sim_kwargs`). Autoreset is gymnasium's *same-step* mode: a
     sub-env whose episode ends returns the first observation of its next episode, and
     ``info["final_obs"]`` / ``info["final_info"]["state"]`` hold the last one (rows flagged
     by ``info["_final_obs"]``). ``info["state"]`` is the ground truth of every row.
@@ -34,31 +34,24 @@ class OmniRobotVectorEnv(VectorEnv):
     def __init__(
         self,
         num_envs: int = 8,
-        task: str = "TR",
-        size: int = 64,
         observation: str = "image",
-        assets: Optional[str] = None,
-        randomize: bool = False,
-        short_episodes: bool = False,
-        max_steps: int = 251,
         render_mode: Optional[str] = None,
         copy: bool = True,
+        **options: Any,
     ) -> None:
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode={render_mode!r}: use None or 'rgb_array'")
+        kwargs = sim_kwargs(**options)
         self.num_envs = int(num_envs)
         self.observation = observation
         self.render_mode = render_mode
         self.copy = bool(copy)
-        self.single_observation_space = observation_space(observation, int(size))
+        self.single_observation_space = observation_space(observation, kwargs["size"])
         self.single_action_space = spaces.Discrete(4)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
-        self.sim = omnidrive_sim.VecEnv(
-            self.num_envs, task=task, size=int(size), assets=None if assets is None else str(assets),
-            randomize=bool(randomize), short_episodes=bool(short_episodes), max_steps=int(max_steps),
-        )
-        n, s = self.num_envs, int(size)
+        self.sim = omnidrive_sim.VecEnv(self.num_envs, **kwargs)
+        n, s = self.num_envs, kwargs["size"]
         self._images = np.zeros((n, s, s, 3), np.uint8)
         self._states = np.zeros((n, omnidrive_sim.STATE_LEN), np.float32)
         self._rewards = np.zeros(n, np.float64)
