@@ -76,6 +76,7 @@ fn state_f32(env: &ImageEnv) -> [f32; STATE_LEN] {
 /// task: TR, TC, TE or TE-late. size: image side in px (8..=1024). assets: a folder with
 /// robotics-rl-srl's arena images (the original look); None renders the procedural look.
 /// randomize: the bundled student's training randomisation (Randomization::STANDARD).
+/// A new Env is in the episode of seed 0 until the first reset().
 #[pyclass(module = "omnidrive_sim", name = "Env")]
 struct PyEnv {
     inner: ImageEnv,
@@ -278,7 +279,10 @@ impl PyVecEnv {
         ] {
             self.check_rows(what, len, per)?;
         }
-        let actions = actions.iter().map(|&a| action(a)).collect::<PyResult<Vec<_>>>()?;
+        // every action checked before any environment moves: a bad one steps none of them
+        if let Some(&bad) = actions.iter().find(|&&a| Action::from_index(a).is_err()) {
+            return Err(sim_err(SimError::BadAction(bad)));
+        }
         if self.episodes.contains(&0) {
             return Err(SimulatorError::new_err("step_into before reset_into: reset the environments first"));
         }
@@ -286,7 +290,7 @@ impl PyVecEnv {
             let mut out = Outputs { obs, states };
             let mut last = Outputs { obs: final_obs, states: final_states };
             for (i, &a) in actions.iter().enumerate() {
-                let r = self.envs[i].step(a)?;
+                let r = self.envs[i].step(Action::from_index(a)?)?;
                 let (term, trunc) = ends(&r, &self.envs[i]);
                 rewards[i] = r.reward;
                 terminated[i] = u8::from(term);

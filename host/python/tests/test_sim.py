@@ -155,6 +155,15 @@ def test_bad_input_is_a_typed_error_that_says_what_to_do():
     v = omnidrive_sim.VecEnv(2, size=16)
     with pytest.raises(omnidrive_sim.SimulatorError, match="holds 768 values, expected 1536"):
         v.reset_into(0, np.zeros((1, 16, 16, 3), np.uint8), np.zeros((2, 4), np.float32))
+    bufs = [np.zeros((2, 16, 16, 3), np.uint8), np.zeros((2, 4), np.float32), np.zeros(2), np.zeros(2, np.uint8),
+            np.zeros(2, np.uint8), np.zeros((2, 16, 16, 3), np.uint8), np.zeros((2, 4), np.float32)]
+    v.reset_into(0, bufs[0], bufs[1])
+    before = bufs[1].copy()
+    with pytest.raises(omnidrive_sim.SimulatorError, match="action 9 is not one of the 4"):
+        v.step_into(np.array([0, 9]), *bufs)
+    np.testing.assert_array_equal(bufs[1], before)  # a bad action in the batch moves no env
+    v.step_into(np.array([0, 1]), *bufs)
+    assert np.abs(bufs[1][:, 0] - before[:, 0]).max() > 0.05  # the +x / -x moves happened
     with pytest.raises(omnidrive_sim.SimulatorError, match="num_envs = 0"):
         omnidrive_sim.VecEnv(0)
     with pytest.raises(TypeError):
