@@ -116,7 +116,9 @@ impl LabTables {
 
 /// Converts whole planes of encoded LAB to RGB8 with per-channel gains, in two passes:
 /// a branch-free arithmetic pass the compiler vectorises (LAB → linear RGB, clamped to
-/// 0..1) into `lin`, then the gamma table lookups. Same result as [`LabTables::lab8_to_rgb`].
+/// 0..1) into `lin`, held as three planes (R, G, B: unit-stride stores, which is what lets
+/// it vectorise), then the gamma table lookups that interleave them. Same result as
+/// [`LabTables::lab8_to_rgb`], bit for bit (the same operations per pixel, in order).
 pub fn planes_to_rgb(
     t: &LabTables,
     l: &[f32],
@@ -135,6 +137,9 @@ pub fn planes_to_rgb(
         if t > DELTA { c } else { s }
     };
     let bins = GAMMA_BINS as f32;
+    let (lin_r, rest) = lin.split_at_mut(n);
+    let (lin_g, lin_b) = rest.split_at_mut(n);
+    let (a, b) = (&a[..n], &b[..n]);
     for i in 0..n {
         let l8 = (l[i] * gain[0]).clamp(0.0, 255.0);
         let a8 = (a[i] * gain[1]).clamp(0.0, 255.0);
@@ -143,12 +148,15 @@ pub fn planes_to_rgb(
         let x = XN * finv(fy + (a8 - 128.0) / 500.0);
         let y = finv(fy);
         let z = ZN * finv(fy - (b8 - 128.0) / 200.0);
-        lin[3 * i] = (3.240479 * x - 1.53715 * y - 0.498535 * z).clamp(0.0, 1.0) * bins + 0.5;
-        lin[3 * i + 1] = (-0.969256 * x + 1.875991 * y + 0.041556 * z).clamp(0.0, 1.0) * bins + 0.5;
-        lin[3 * i + 2] = (0.055648 * x - 0.204043 * y + 1.057311 * z).clamp(0.0, 1.0) * bins + 0.5;
+        lin_r[i] = (3.240479 * x - 1.53715 * y - 0.498535 * z).clamp(0.0, 1.0) * bins + 0.5;
+        lin_g[i] = (-0.969256 * x + 1.875991 * y + 0.041556 * z).clamp(0.0, 1.0) * bins + 0.5;
+        lin_b[i] = (0.055648 * x - 0.204043 * y + 1.057311 * z).clamp(0.0, 1.0) * bins + 0.5;
     }
-    for (o, v) in out.iter_mut().zip(lin.iter()) {
-        *o = t.to_srgb[(*v as usize).min(GAMMA_BINS)];
+    let srgb = |v: f32| t.to_srgb[(v as usize).min(GAMMA_BINS)];
+    for (((o, r), g), bl) in out.chunks_exact_mut(3).zip(lin_r.iter()).zip(lin_g.iter()).zip(lin_b.iter()) {
+        o[0] = srgb(*r);
+        o[1] = srgb(*g);
+        o[2] = srgb(*bl);
     }
 }
 
