@@ -116,16 +116,17 @@ impl LabTables {
 
 /// Converts whole planes of encoded LAB to RGB8 with per-channel gains, in two passes:
 /// a branch-free arithmetic pass the compiler vectorises (LAB → linear RGB, clamped to
-/// 0..1) into `lin`, held as three planes (R, G, B: unit-stride stores, which is what lets
-/// it vectorise), then the gamma table lookups that interleave them. Same result as
-/// [`LabTables::lab8_to_rgb`], bit for bit (the same operations per pixel, in order).
+/// 0..1, → gamma-table index) into `lin`, held as three planes (R, G, B: unit-stride
+/// stores, which is what lets it vectorise, float → index conversion included), then the
+/// table lookups that interleave them. The same operations per pixel as before the split,
+/// so the same bytes; within one grey level of [`LabTables::lab8_to_rgb`].
 pub fn planes_to_rgb(
     t: &LabTables,
     l: &[f32],
     a: &[f32],
     b: &[f32],
     gain: [f32; 3],
-    lin: &mut [f32],
+    lin: &mut [u32],
     out: &mut [u8],
 ) {
     let n = l.len();
@@ -137,6 +138,9 @@ pub fn planes_to_rgb(
         if t > DELTA { c } else { s }
     };
     let bins = GAMMA_BINS as f32;
+    // v = clamp(x, 0, 1)·bins + 0.5 lies in [0.5, bins + 0.5] (NaN converts to 0), so the
+    // index truncates to 0..=GAMMA_BINS
+    let index = |x: f32| ((x.clamp(0.0, 1.0) * bins + 0.5) as u32).min(GAMMA_BINS as u32);
     let (lin_r, rest) = lin.split_at_mut(n);
     let (lin_g, lin_b) = rest.split_at_mut(n);
     let (a, b) = (&a[..n], &b[..n]);
@@ -148,11 +152,11 @@ pub fn planes_to_rgb(
         let x = XN * finv(fy + (a8 - 128.0) / 500.0);
         let y = finv(fy);
         let z = ZN * finv(fy - (b8 - 128.0) / 200.0);
-        lin_r[i] = (3.240479 * x - 1.53715 * y - 0.498535 * z).clamp(0.0, 1.0) * bins + 0.5;
-        lin_g[i] = (-0.969256 * x + 1.875991 * y + 0.041556 * z).clamp(0.0, 1.0) * bins + 0.5;
-        lin_b[i] = (0.055648 * x - 0.204043 * y + 1.057311 * z).clamp(0.0, 1.0) * bins + 0.5;
+        lin_r[i] = index(3.240479 * x - 1.53715 * y - 0.498535 * z);
+        lin_g[i] = index(-0.969256 * x + 1.875991 * y + 0.041556 * z);
+        lin_b[i] = index(0.055648 * x - 0.204043 * y + 1.057311 * z);
     }
-    let srgb = |v: f32| t.to_srgb[(v as usize).min(GAMMA_BINS)];
+    let srgb = |i: u32| t.to_srgb[i as usize];
     for (((o, r), g), bl) in out.chunks_exact_mut(3).zip(lin_r.iter()).zip(lin_g.iter()).zip(lin_b.iter()) {
         o[0] = srgb(*r);
         o[1] = srgb(*g);
@@ -211,7 +215,7 @@ mod tests {
             px.iter().map(|p| p[2]).collect(),
         );
         let gain = [1.04, 0.97, 1.02];
-        let mut lin = vec![0.0; 1500];
+        let mut lin = vec![0u32; 1500];
         let mut out = vec![0u8; 1500];
         planes_to_rgb(&t, &l, &a, &b, gain, &mut lin, &mut out);
         for (i, p) in px.iter().enumerate() {
