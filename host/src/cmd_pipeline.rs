@@ -24,9 +24,8 @@
 //! and the student is fine-tuned on everything; that refined student is the final one.
 //!
 //! Each task's teacher is its oracle unless `--teacher TASK=SPEC` names another one, e.g.
-//! an ONNX policy on the ground-truth state (`teacher_onnx`, layout in `ground_truth`).
+//! an ONNX policy on the ground-truth state (`teacher_onnx`, layout in `omnidrive_sim::ground_truth`).
 mod dagger;
-pub mod ground_truth;
 mod policy;
 mod record;
 mod report;

@@ -13,6 +13,7 @@ use crate::arena::{Action, Point2};
 use crate::env::{Env, EnvConfig, StepResult};
 use crate::episode::scene_of;
 use crate::error::SimResult;
+use crate::ground_truth::GroundTruthState;
 use crate::randomize::{EpisodeRandomization, Randomization};
 use crate::render::{Frame, Look, RenderConfig, Renderer};
 use crate::rng::SimRng;
@@ -158,12 +159,11 @@ impl ImageEnv {
         self.episode.draw.as_ref()
     }
 
-    /// Ground truth of the current state, `[robot x, robot y, object x, object y]` in
-    /// metres: the robot's reported position (what the reward sees) and the task object
-    /// (TR target, TC centre marker, TE chaser).
-    pub fn state(&self) -> [f64; 4] {
-        let w = self.episode.env.world();
-        [w.reported.pos.x, w.reported.pos.y, w.object.x, w.object.y]
+    /// Ground truth of the current state in layout `omnidrive-state-v1` (reported robot
+    /// position, task object, robot − object): what the oracle, the ONNX teachers and the
+    /// datasets' `ground_truth_states` see.
+    pub fn state(&self) -> GroundTruthState {
+        GroundTruthState::of_env(&self.episode.env)
     }
 }
 
@@ -225,8 +225,8 @@ mod tests {
         }
         assert_eq!(n + 1, crate::arena::EPISODE_STEPS as usize);
         assert!(matches!(e.step(Action::Forward), Err(crate::error::SimError::EpisodeOver(251))));
-        let s = e.state();
-        assert!(s.iter().all(|v| v.is_finite() && v.abs() <= 1.0), "{s:?}");
+        let s = e.state().0;
+        assert!(s.iter().all(|v| v.is_finite() && v.abs() <= 2.0), "{s:?}");
         assert_eq!((s[2], s[3]), (0.0, 0.0), "TC's object is the centre marker");
     }
 }

@@ -12,6 +12,7 @@ pub mod env;
 pub mod episode;
 pub mod error;
 pub mod eval;
+pub mod ground_truth;
 pub mod hil;
 pub mod image_env;
 pub mod render;

@@ -34,8 +34,7 @@ fn sim_err(e: SimError) -> PyErr {
     SimulatorError::new_err(e.to_string())
 }
 
-/// Length of the ground-truth state vector: robot x, y, object x, y (m).
-const STATE_LEN: usize = 4;
+use omnidrive_sim::ground_truth::{STATE_FIELDS, STATE_LAYOUT, STATE_LEN};
 
 /// Everything both classes are configured with.
 fn build(task: &str, size: u32, assets: Option<&str>, randomize: bool, short_episodes: bool, max_steps: u32) -> PyResult<(ImageEnv, String)> {
@@ -66,7 +65,7 @@ fn ends(r: &StepResult, env: &ImageEnv) -> (bool, bool) {
 }
 
 fn state_f32(env: &ImageEnv) -> [f32; STATE_LEN] {
-    env.state().map(|v| v as f32)
+    env.state().0
 }
 
 /// One simulated OmniRobot episode with camera images.
@@ -99,7 +98,8 @@ impl PyEnv {
         Ok(PyEnv { inner, look })
     }
 
-    /// Starts the episode of `seed`; returns (image uint8 HxWx3, state float32[4]).
+    /// Starts the episode of `seed`; returns (image uint8 HxWx3, state float32[6] in
+    /// layout STATE_LAYOUT).
     fn reset<'py>(&mut self, py: Python<'py>, seed: u64) -> PyResult<(Bound<'py, PyArray3<u8>>, Bound<'py, PyArray1<f32>>)> {
         self.inner.reset(seed).map_err(sim_err)?;
         Ok((self.obs(py)?, PyArray1::from_slice(py, &state_f32(&self.inner))))
@@ -219,7 +219,7 @@ impl PyVecEnv {
 
     /// Starts every environment's first episode of the sequence of `seed`, writing the
     /// images into `obs` (uint8, N*H*W*3 values, C order) and the states into `states`
-    /// (float32, N*4).
+    /// (float32, N*STATE_LEN).
     fn reset_into(&mut self, py: Python<'_>, seed: u64, mut obs: PyReadwriteArray4<'_, u8>, mut states: PyReadwriteArray2<'_, f32>) -> PyResult<()> {
         let frame_len = self.frame_len();
         let obs = obs.as_slice_mut().map_err(|e| SimulatorError::new_err(format!("obs: {e}: pass a C-contiguous array")))?;
@@ -350,6 +350,8 @@ fn omnidrive_sim_python(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(py_episode_seed, m)?)?;
     m.add("SimulatorError", m.py().get_type::<SimulatorError>())?;
     m.add("STATE_LEN", STATE_LEN)?;
+    m.add("STATE_LAYOUT", STATE_LAYOUT)?;
+    m.add("STATE_FIELDS", STATE_FIELDS)?;
     m.add("ACTIONS", ["+x", "-x", "+y", "-y"])?;
     Ok(())
 }

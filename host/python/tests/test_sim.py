@@ -31,7 +31,8 @@ def test_registered_and_made_by_id():
     env = gym.make(ENV_ID, task="TE", size=48)
     obs, info = env.reset(seed=3)
     assert obs.shape == (48, 48, 3) and obs.dtype == np.uint8
-    assert info["state"].shape == (4,) and info["state"].dtype == np.float32
+    assert info["state"].shape == (6,) and info["state"].dtype == np.float32
+    assert omnidrive_sim.STATE_LAYOUT == "omnidrive-state-v1" and len(omnidrive_sim.STATE_FIELDS) == 6
     assert env.unwrapped.sim.task == "TE" and env.unwrapped.sim.look == "procedural"
 
 
@@ -154,9 +155,9 @@ def test_bad_input_is_a_typed_error_that_says_what_to_do():
         OmniRobotEnv(observation="pixels")
     v = omnidrive_sim.VecEnv(2, size=16)
     with pytest.raises(omnidrive_sim.SimulatorError, match="holds 768 values, expected 1536"):
-        v.reset_into(0, np.zeros((1, 16, 16, 3), np.uint8), np.zeros((2, 4), np.float32))
-    bufs = [np.zeros((2, 16, 16, 3), np.uint8), np.zeros((2, 4), np.float32), np.zeros(2), np.zeros(2, np.uint8),
-            np.zeros(2, np.uint8), np.zeros((2, 16, 16, 3), np.uint8), np.zeros((2, 4), np.float32)]
+        v.reset_into(0, np.zeros((1, 16, 16, 3), np.uint8), np.zeros((2, 6), np.float32))
+    bufs = [np.zeros((2, 16, 16, 3), np.uint8), np.zeros((2, 6), np.float32), np.zeros(2), np.zeros(2, np.uint8),
+            np.zeros(2, np.uint8), np.zeros((2, 16, 16, 3), np.uint8), np.zeros((2, 6), np.float32)]
     v.reset_into(0, bufs[0], bufs[1])
     before = bufs[1].copy()
     with pytest.raises(omnidrive_sim.SimulatorError, match="action 9 is not one of the 4"):
@@ -167,4 +168,4 @@ def test_bad_input_is_a_typed_error_that_says_what_to_do():
     with pytest.raises(omnidrive_sim.SimulatorError, match="num_envs = 0"):
         omnidrive_sim.VecEnv(0)
     with pytest.raises(TypeError):
-        v.reset_into(0, np.zeros((2, 16, 16, 3), np.float32), np.zeros((2, 4), np.float32))
+        v.reset_into(0, np.zeros((2, 16, 16, 3), np.float32), np.zeros((2, 6), np.float32))

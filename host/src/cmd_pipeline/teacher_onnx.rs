@@ -36,7 +36,7 @@ use omnidrive_sim::Env;
 use omnidrive_sim::arena::Point2;
 use omnidrive_sim::teacher::Teacher;
 
-use super::ground_truth::{GroundTruthState, STATE_FIELDS, STATE_LAYOUT, STATE_LEN};
+use omnidrive_sim::ground_truth::{GroundTruthState, STATE_FIELDS, STATE_LAYOUT, STATE_LEN};
 
 /// Metadata key: what the output is (`logits` or `probabilities`).
 pub const META_OUTPUT: &str = "omnidrive.teacher_output";

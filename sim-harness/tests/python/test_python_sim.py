@@ -50,7 +50,8 @@ def test_replays_the_datasets_rewards_states_and_frames(name):
         for row in range(a, b):
             np.testing.assert_allclose(state[:2], g["ground_truth_states"][row], atol=1e-6)
             if row == a:
-                np.testing.assert_allclose(state[2:], g["target_positions"][ep], atol=1e-6)
+                np.testing.assert_allclose(state[2:4], g["target_positions"][ep], atol=1e-6)
+                np.testing.assert_allclose(state[4:], state[:2] - state[2:4], atol=1e-6)
             mae = np.abs(obs.astype(np.int16) - _jpeg(name, g["images_path"][row])).mean()
             worst, frames = max(worst, mae), frames + 1
             obs, state, reward, terminated, truncated, _ = env.step(int(p["actions"][row]))

@@ -8,7 +8,7 @@ randomisation, renderer and reward code as ``omnidrive sim dataset`` and ``omnid
     import omnidrive.sim  # registers omnidrive/OmniRobot-v0
 
     env = gym.make("omnidrive/OmniRobot-v0", task="TE", size=64, randomize=True)
-    obs, info = env.reset(seed=1)          # obs: uint8 64x64x3, info["state"]: robot/object xy
+    obs, info = env.reset(seed=1)          # obs: uint8 64x64x3, info["state"]: omnidrive-state-v1
     obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
 
     envs = gym.make_vec("omnidrive/OmniRobot-v0", num_envs=16, task="TR")  # stepped in Rust

@@ -10,9 +10,10 @@ from gymnasium import spaces
 
 import omnidrive_sim
 
-#: Bound of every ground-truth coordinate (m): the arena is [-0.85, 0.85]^2 and the
-#: reported position adds small noise, so 1.5 m holds every state with margin.
-STATE_HIGH = 1.5
+#: Bound of every ground-truth entry (m): positions lie in the arena, [-0.85, 0.85]^2 plus
+#: the reported position's centimetre noise, differences within twice that, so 2.5 m holds
+#: every state with margin.
+STATE_HIGH = 2.5
 
 OBSERVATIONS = ("image", "state")
 
@@ -46,8 +47,9 @@ class OmniRobotEnv(gym.Env):
     """DisCoRL's OmniRobot: 4 discrete moves (0=+x, 1=-x, 2=+y, 3=-y) on a 2 m arena.
 
     ``observation``: "image" (the camera, uint8 ``size x size x 3``) or "state" (ground truth,
-    float32 ``[robot x, robot y, object x, object y]``); ``info["state"]`` always holds the
-    latter. Simulator options (:func:`sim_kwargs`): ``task`` TR (target reaching), TC
+    float32, layout ``omnidrive_sim.STATE_LAYOUT`` = omnidrive-state-v1: robot x, y, object
+    x, y, robot - object x, y — the input of the pipeline's ``onnx:`` teachers, so a policy
+    trained on it plugs in there); ``info["state"]`` always holds the latter. Simulator options (:func:`sim_kwargs`): ``task`` TR (target reaching), TC
     (circling), TE (escape) or TE-late; ``size`` (64); ``assets``: a folder with
     robotics-rl-srl's arena images for the original look (default: the procedural look);
     ``randomize``: the bundled student's training randomisation; ``short_episodes``;

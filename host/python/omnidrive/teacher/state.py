@@ -1,7 +1,7 @@
 """The ground-truth state a pluggable task teacher sees, read from datasets.
 
 Layout ``omnidrive-state-v1``: one float32 vector of 6 per step, the same as the Rust side
-(``host/src/cmd_pipeline/ground_truth.rs``; documented in ``docs/pipeline/teachers.md``)::
+(``sim-harness/src/ground_truth.rs``; documented in ``docs/pipeline/teachers.md``)::
 
     0 robot_x   1 robot_y     reported robot position (m), = ground_truth_states
     2 object_x  3 object_y    task object: TR target, TC centre (0, 0), TE chaser

@@ -1,5 +1,7 @@
-//! The ground-truth state a pluggable task teacher sees: one `float32` tensor of shape
-//! `[1, 6]`, layout `omnidrive-state-v1` (also documented in `docs/pipeline/teachers.md`).
+//! The ground-truth state a pluggable task teacher sees (one `float32` tensor of shape
+//! `[1, 6]`) and the Python env's `state` observation: layout `omnidrive-state-v1`, also
+//! documented in `docs/pipeline/teachers.md`. One definition, so a policy trained on the
+//! Python env's state plugs into `--teacher onnx:` unchanged.
 //!
 //! | index | name       | value                                                  |
 //! |-------|------------|--------------------------------------------------------|
@@ -22,8 +24,8 @@
 //! its non-accumulating noise), exactly what the oracle teachers and the datasets'
 //! `ground_truth_states` use, so a teacher fitted on a dataset sees the same numbers in
 //! closed loop. Datasets store the per-step object as `object_positions`.
-use omnidrive_sim::Env;
-use omnidrive_sim::arena::Point2;
+use crate::arena::Point2;
+use crate::env::Env;
 
 /// Name of the layout, stored as ONNX metadata `omnidrive.state_layout`.
 pub const STATE_LAYOUT: &str = "omnidrive-state-v1";
@@ -68,7 +70,7 @@ impl GroundTruthState {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use omnidrive_sim::{EnvConfig, Task};
+    use crate::{EnvConfig, Task};
 
     #[test]
     fn layout_is_robot_object_then_robot_minus_object() {
@@ -89,7 +91,7 @@ mod tests {
         // reported = commanded + noise of σ = 1 cm: within 5 cm of where the robot was put
         assert!((s0.values()[0] - 0.3).abs() < 0.05 && (s0.values()[1] - 0.2).abs() < 0.05);
         assert_eq!(&s0.values()[2..4], &[-0.4, 0.1]);
-        env.step(omnidrive_sim::Action::ALL[0]).expect("step");
+        env.step(crate::Action::ALL[0]).expect("step");
         let s1 = GroundTruthState::of_env(&env);
         // the chaser took one 0.05 m axis step toward the robot (x is the larger gap)
         assert!((s1.values()[2] - (-0.35)).abs() < 1e-6, "{:?}", s1);
