@@ -16,6 +16,7 @@ use std::path::Path;
 
 use numpy::{PyArray1, PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadwriteArray1, PyReadwriteArray2, PyReadwriteArray4};
 use omnidrive_sim::eval::episode_seed;
+use omnidrive_sim::ground_truth::{STATE_FIELDS, STATE_LAYOUT, STATE_LEN};
 use omnidrive_sim::image_env::{ImageEnv, ImageEnvConfig};
 use omnidrive_sim::randomize::Randomization;
 use omnidrive_sim::{Action, EnvConfig, Look, RenderConfig, SimError, StepResult, Task};
@@ -33,8 +34,6 @@ create_exception!(
 fn sim_err(e: SimError) -> PyErr {
     SimulatorError::new_err(e.to_string())
 }
-
-use omnidrive_sim::ground_truth::{STATE_FIELDS, STATE_LAYOUT, STATE_LEN};
 
 /// Everything both classes are configured with.
 fn build(task: &str, size: u32, assets: Option<&str>, randomize: bool, short_episodes: bool, max_steps: u32) -> PyResult<(ImageEnv, String)> {
