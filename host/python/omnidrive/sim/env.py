@@ -44,13 +44,16 @@ def sim_kwargs(
 
 
 class OmniRobotEnv(gym.Env):
-    """DisCoRL's OmniRobot: 4 discrete moves (0=+x, 1=-x, 2=+y, 3=-y) on a 2 m arena.
+    """DisCoRL's OmniRobot: 4 discrete moves of 0.1 m (0=+x, 1=-x, 2=+y, 3=-y) in
+    robotics-rl-srl's arena (x, y in [-0.85, 0.85] m).
 
     ``observation``: "image" (the camera, uint8 ``size x size x 3``) or "state" (ground truth,
     float32, layout ``omnidrive_sim.STATE_LAYOUT`` = omnidrive-state-v1: robot x, y, object
     x, y, robot - object x, y — the input of the pipeline's ``onnx:`` teachers, so a policy
-    trained on it plugs in there); ``info["state"]`` always holds the latter. Simulator options (:func:`sim_kwargs`): ``task`` TR (target reaching), TC
-    (circling), TE (escape) or TE-late; ``size`` (64); ``assets``: a folder with
+    trained on it plugs in there); ``info["state"]`` always holds the latter.
+
+    Simulator options (:func:`sim_kwargs`): ``task`` TR (target reaching), TC (circling), TE
+    (escape) or TE-late; ``size`` (64); ``assets``: a folder with
     robotics-rl-srl's arena images for the original look (default: the procedural look);
     ``randomize``: the bundled student's training randomisation; ``short_episodes``;
     ``max_steps`` (251, as the original). Episodes end by truncation after ``max_steps``, or
