@@ -35,8 +35,9 @@ fn sim_err(e: SimError) -> PyErr {
     SimulatorError::new_err(e.to_string())
 }
 
-/// Everything both classes are configured with.
-fn build(task: &str, size: u32, assets: Option<&str>, randomize: bool, short_episodes: bool, max_steps: u32) -> PyResult<(ImageEnv, String)> {
+/// The look and the configuration both classes are built from (the look's assets are
+/// read and decoded once, however many environments share them).
+fn setup(task: &str, size: u32, assets: Option<&str>, randomize: bool, short_episodes: bool, max_steps: u32) -> PyResult<(Look, ImageEnvConfig)> {
     let task: Task = task.parse().map_err(sim_err)?;
     let look = match assets {
         Some(dir) => Look::from_dir(Path::new(dir)).map_err(sim_err)?,
@@ -47,8 +48,11 @@ fn build(task: &str, size: u32, assets: Option<&str>, randomize: bool, short_epi
         render: RenderConfig::new(size, size),
         randomization: randomize.then_some(Randomization::STANDARD),
     };
-    let env = ImageEnv::new(&look, cfg, 0).map_err(sim_err)?;
-    Ok((env, look.name.clone()))
+    Ok((look, cfg))
+}
+
+fn image_env(look: &Look, cfg: ImageEnvConfig) -> PyResult<ImageEnv> {
+    ImageEnv::new(look, cfg, 0).map_err(sim_err)
 }
 
 fn action(a: i64) -> PyResult<Action> {
@@ -93,8 +97,8 @@ impl PyEnv {
     #[new]
     #[pyo3(signature = (task = "TR", size = 64, assets = None, randomize = false, short_episodes = false, max_steps = 251))]
     fn new(task: &str, size: u32, assets: Option<&str>, randomize: bool, short_episodes: bool, max_steps: u32) -> PyResult<Self> {
-        let (inner, look) = build(task, size, assets, randomize, short_episodes, max_steps)?;
-        Ok(PyEnv { inner, look })
+        let (look, cfg) = setup(task, size, assets, randomize, short_episodes, max_steps)?;
+        Ok(PyEnv { inner: image_env(&look, cfg)?, look: look.name })
     }
 
     /// Starts the episode of `seed`; returns (image uint8 HxWx3, state float32[6] in
@@ -207,13 +211,9 @@ impl PyVecEnv {
         if !(1..=4096).contains(&num_envs) {
             return Err(SimulatorError::new_err(format!("num_envs = {num_envs}: use 1..=4096 environments")));
         }
-        let (first, look) = build(task, size, assets, randomize, short_episodes, max_steps)?;
-        let mut envs = Vec::with_capacity(num_envs);
-        envs.push(first);
-        for _ in 1..num_envs {
-            envs.push(build(task, size, assets, randomize, short_episodes, max_steps)?.0);
-        }
-        Ok(PyVecEnv { episodes: vec![0; num_envs], envs, base_seed: 0, look })
+        let (look, cfg) = setup(task, size, assets, randomize, short_episodes, max_steps)?;
+        let envs = (0..num_envs).map(|_| image_env(&look, cfg)).collect::<PyResult<Vec<_>>>()?;
+        Ok(PyVecEnv { episodes: vec![0; num_envs], envs, base_seed: 0, look: look.name })
     }
 
     /// Starts every environment's first episode of the sequence of `seed`, writing the
