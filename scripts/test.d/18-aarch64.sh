@@ -17,19 +17,21 @@ triple=aarch64-unknown-linux-gnu
 
 OMNIDRIVE_TEST_RUNNER=qemu-aarch64 timeout 1800 \
   cargo test --locked --target "$triple" -p omnidrive-wheel-control -p omnidrive-runtime -p omnidrive-firmware
+echo "18-aarch64: unit and firmware tests under qemu-aarch64 done (${SECONDS} s)"
 out=$(mktemp -d)
 trap 'rm -rf "$out"' EXIT
 scripts/arm-check "$out"
+echo "18-aarch64: arm-check done (${SECONDS} s)"
 # Debug, so that the binaries share the dependencies the tests just built.
 scripts/cross-build "$triple" --debug
+echo "18-aarch64: cross-build done (${SECONDS} s)"
 
 # The aarch64 CLI under qemu-aarch64 runs the in-process HIL (the firmware's Runner and
 # control loop on the in-process CAN bus, lockstep virtual time): two fault scenarios and
 # one short demo episode of the bundled student, results equal to the x86 CLI's. (The
 # aarch64 firmware on vcan0 cannot run under qemu-user: docs/arm/README.md says why.)
-cargo build -q --locked -p omnidrive-host --bin omnidrive
 arm=(qemu-aarch64 "$CARGO_TARGET_DIR/$triple/debug/omnidrive")
-x86=("$CARGO_TARGET_DIR/debug/omnidrive")
+x86=("$(scripts/lib/artifact bin:omnidrive)")
 for who in arm x86; do
   declare -n cli=$who
   "${cli[@]}" hil --scenarios host-estop,heartbeat-loss --episodes 0 --out "$out/hil-$who" --json "$out/hil-$who.json" > "$out/hil-$who.log" 2>&1 \

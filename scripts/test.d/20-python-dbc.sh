@@ -9,7 +9,7 @@ py="$root/.venv/bin/python"
 [ -x "$py" ] || { echo "20-python-dbc: $py missing; run scripts/setup-python"; exit 1; }
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
-cargo run -q --locked -p omnidrive-wheel-control --example dbc_vectors > "$tmp/vectors.log"
+"$(scripts/lib/artifact example:omnidrive-wheel-control/dbc_vectors)" > "$tmp/vectors.log"
 echo "20-python-dbc: $(wc -l < "$tmp/vectors.log") frames from the Rust codec"
 set +e
 OMNIDRIVE_CAN_VECTORS="$tmp/vectors.log" "$py" -m pytest -q -p no:cacheprovider \

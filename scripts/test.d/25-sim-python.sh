@@ -7,7 +7,9 @@ set -euo pipefail
 cd "$(dirname "$0")/../.."
 out=$(mktemp -d)
 trap 'rm -rf "$out"' EXIT
-OMNIDRIVE_SIM_DATASET_OUT="$out" cargo test --locked -q -p omnidrive-sim --test dataset writes_robotics_rl_srl_layout
+# The test binary that suite 10-cargo built, run as cargo would: from its package folder.
+dataset_test=$(scripts/lib/artifact test:omnidrive-sim/dataset)
+(cd sim-harness && OMNIDRIVE_SIM_DATASET_OUT="$out" "$dataset_test" -q writes_robotics_rl_srl_layout)
 set +e
 OMNIDRIVE_SIM_DATASET="$out" "${OMNIDRIVE_PYTHON:-.venv/bin/python}" -m pytest -q -p no:cacheprovider \
   sim-harness/tests/python host/python/tests/test_sim.py

@@ -33,16 +33,16 @@ fi
 # halves the bus rate so the Python processes in the one emulated CPU see every frame. OMNIDRIVE_BRIDGE_LIVE=0 skips this part;
 # OMNIDRIVE_LIVE_TARGET=fake runs them against the Python fake firmware instead.
 if [ "${OMNIDRIVE_BRIDGE_LIVE:-1}" = 1 ]; then
-  echo "45-python-bridge: building omnidrive + omnidrive-firmware for the live tests"
-  cargo build --locked -q -p omnidrive-host -p omnidrive-firmware
-  target=$(cargo metadata --locked --format-version 1 --no-deps | python3 -c 'import json,sys; print(json.load(sys.stdin)["target_directory"])')
+  echo "45-python-bridge: omnidrive + omnidrive-firmware for the live tests (the workspace's one debug build)"
+  bins=$(scripts/lib/artifact bin:omnidrive bin:omnidrive-firmware)
+  omni=${bins%%$'\n'*} fw=${bins##*$'\n'}
   log=$(mktemp)
   trap 'rm -f "$log"' EXIT
   set +e
   OMNIDRIVE_SAFETY_JSON_DIR="$root/out/safety" \
   OMNIDRIVE_LIVE_TARGET="${OMNIDRIVE_LIVE_TARGET:-hil}" \
-  OMNIDRIVE_LIVE_FIRMWARE="$target/debug/omnidrive-firmware" \
-  OMNIDRIVE_LIVE_SIM_CMD="$target/debug/omnidrive sim robot --can vcan0 --lockstep --speed 0.5 --wait-ms 10000 --report-every 5" \
+  OMNIDRIVE_LIVE_FIRMWARE="$fw" \
+  OMNIDRIVE_LIVE_SIM_CMD="$omni sim robot --can vcan0 --lockstep --speed 0.5 --wait-ms 10000 --report-every 5" \
     tests/vm/run-in-vm "$py" -m pytest -q -rs -s -p no:cacheprovider \
     --rootdir "$root/host/python" "$root/host/python/tests/live" 2>&1 | tee "$log"
   rc=${PIPESTATUS[0]}

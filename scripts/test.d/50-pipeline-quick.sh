@@ -2,14 +2,16 @@
 # The DisCoRL pipeline end to end at CI size: datasets (sim) -> distillation (PyTorch) ->
 # ONNX export -> compile (.odm) -> evaluation in the runtime inside the simulator ->
 # forgetting matrix; `omnidrive pipeline --quick` asserts its outputs are there and sane.
-# Release build: the runtime's kernels are far too slow unoptimised for 12 evaluations.
+# The workspace's one debug build (scripts/lib/artifact): its dependencies, the simulator
+# and the runtime's kernels are optimised (Cargo.toml's dev profile), which is what the
+# datasets and the 12 evaluations spend their time in; a release build of the CLI for this
+# suite alone cost minutes of CI on two cores.
 set -euo pipefail
 root=$(cd "$(dirname "$0")/../.." && pwd)
 cd "$root"
 export OMNIDRIVE_PYTHON="$root/.venv/bin/python"
 "$OMNIDRIVE_PYTHON" -m pytest -q host/python/tests/test_distill.py
-cargo build --release --locked -p omnidrive-host
-bin="${CARGO_TARGET_DIR:-$root/target}/release/omnidrive"
+bin=$(scripts/lib/artifact bin:omnidrive)
 out=$(mktemp -d "${TMPDIR:-/tmp}/omnidrive-pipeline.XXXXXX")
 trap 'rm -rf "$out"' EXIT
 start=$(date +%s)

@@ -3,8 +3,7 @@
 # interleaved repeats (onnx/src/bin/bench.rs): fails if the runtime's median is more than
 # 1.5x onnxruntime's on the bundled 64x64 student or the published DisCoRL 224x224 student.
 # A ratio measured within one run, never an absolute time, so a slow or loaded machine
-# slows both sides alike. Release build (the timing is the point); it shares the target
-# dir and most of its crates with suite 50's release build of the CLI.
+# slows both sides alike. The one release build of the test suites (the timing is the point).
 set -euo pipefail
 root=$(cd "$(dirname "$0")/../.." && pwd)
 cd "$root"

@@ -6,15 +6,15 @@
 #    >= 90 % of the oracle's over 10 seeded episodes; error paths of the Rust loader.
 # 2. `omnidrive pipeline --quick --teacher TR=onnx:...`: the fitted teacher records the TR
 #    dataset and is the TR reference of the forgetting matrix (checked below).
-# Uses the release binary 50-pipeline-quick.sh builds (a no-op rebuild after it). ~1.5 min.
+# Uses the workspace's one debug build of the CLI (scripts/lib/artifact). ~1.5 min.
 set -euo pipefail
 root=$(cd "$(dirname "$0")/../.." && pwd)
 cd "$root"
 export OMNIDRIVE_PYTHON="${OMNIDRIVE_PYTHON:-$root/.venv/bin/python}"
 export OMNIDRIVE_TORCH_THREADS=1 RUST_BACKTRACE=0
 py="$OMNIDRIVE_PYTHON"
-cargo build --release --locked -q -p omnidrive-host
-export OMNIDRIVE_BIN="${CARGO_TARGET_DIR:-$root/target}/release/omnidrive"
+OMNIDRIVE_BIN=$(scripts/lib/artifact bin:omnidrive)
+export OMNIDRIVE_BIN
 bin="$OMNIDRIVE_BIN"
 
 echo "--- pytest: teacher"

@@ -6,13 +6,8 @@
 set -euo pipefail
 root=$(cd "$(dirname "$0")/../.." && pwd)
 cd "$root"
-echo "65-firmware-vcan: building the test binary"
-exe=$(cargo test --locked -p omnidrive-firmware --test socketcan_vcan --no-run --message-format=json 2>/dev/null \
-  | python3 -c 'import json,sys
-for l in sys.stdin:
-    m = json.loads(l)
-    if m.get("reason") == "compiler-artifact" and m.get("executable") and m["target"]["name"] == "socketcan_vcan":
-        print(m["executable"])')
+echo "65-firmware-vcan: the test binary (from the workspace's one debug build)"
+exe=$(scripts/lib/artifact test:omnidrive-firmware/socketcan_vcan)
 [ -x "$exe" ] || { echo "65-firmware-vcan: FAIL: test binary not built"; exit 1; }
 out=$(mktemp)
 trap 'rm -f "$out"' EXIT

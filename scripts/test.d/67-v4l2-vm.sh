@@ -13,19 +13,20 @@ cargo test --locked -q -p omnidrive-firmware --features v4l2 --lib -- frame_sour
 # the V4L2 build carries the marker `omnidrive flash` reads (Features::of_binary)
 cargo test --locked -q -p omnidrive-firmware --features v4l2 --test features
 echo "67-v4l2-vm: building the capture test and the firmware with --features v4l2"
-exe=$(cargo test --locked -p omnidrive-firmware --features v4l2 --test v4l2_vivid --no-run --message-format=json 2>/dev/null \
+# One `cargo test` invocation for the test and the binary it drives (a `cargo build` would
+# resolve features without the dev-dependencies and rebuild what they share).
+built=$(cargo test --locked -p omnidrive-firmware --features v4l2 --test v4l2_vivid --no-run --message-format=json 2>/dev/null \
   | python3 -c 'import json,sys
 for l in sys.stdin:
     m = json.loads(l)
-    if m.get("reason") == "compiler-artifact" and m.get("executable") and m["target"]["name"] == "v4l2_vivid":
-        print(m["executable"])')
+    if m.get("reason") != "compiler-artifact" or not m.get("executable"):
+        continue
+    kind, name, test = m["target"]["kind"][0], m["target"]["name"], m["profile"]["test"]
+    if (kind, name, test) in (("test", "v4l2_vivid", True), ("bin", "omnidrive-firmware", False)):
+        print(name, m["executable"])')
+exe=$(printf '%s\n' "$built" | sed -n 's/^v4l2_vivid //p')
+fw=$(printf '%s\n' "$built" | sed -n 's/^omnidrive-firmware //p')
 [ -x "$exe" ] || { echo "67-v4l2-vm: FAIL: test binary not built"; exit 1; }
-fw=$(cargo build --locked -p omnidrive-firmware --features v4l2 --bin omnidrive-firmware --message-format=json 2>/dev/null \
-  | python3 -c 'import json,sys
-for l in sys.stdin:
-    m = json.loads(l)
-    if m.get("reason") == "compiler-artifact" and m.get("executable") and m["target"]["name"] == "omnidrive-firmware":
-        print(m["executable"])')
 [ -x "$fw" ] || { echo "67-v4l2-vm: FAIL: firmware not built"; exit 1; }
 # Keep this build's binaries (a later suite's default build replaces target/debug's), in
 # the work tree: the VM sees the host's /tmp hidden under its own tmpfs.

@@ -6,17 +6,17 @@
 set -euo pipefail
 root=$(cd "$(dirname "$0")/../.." && pwd)
 cd "$root"
-echo "70-hil-vm: building omnidrive + omnidrive-firmware (host side, before the VM boots)"
-cargo build --locked -q -p omnidrive-host -p omnidrive-firmware
-# Release builds too, for the full-length student episodes on the original look (224×224
-# frames rendered, sent over the frame socket and run through the model once per step: in
-# a debug build under emulation that is seconds per step). Suite 50 built most of it.
-cargo build --release --locked -q -p omnidrive-host -p omnidrive-firmware
-target=$(cargo metadata --locked --format-version 1 --no-deps | python3 -c 'import json,sys; print(json.load(sys.stdin)["target_directory"])')
+# The workspace's one debug build (scripts/lib/artifact; its dependencies, simulator and
+# kernels optimised), also for the full-length original-look episodes: their time goes to
+# the emulated kernel's CAN path (~9 frames per 10 ms tick), not to our code, and a release
+# build for them cost more CI time than it saved. Two guest CPUs (MTTCG on the host's two
+# cores): the firmware and the simulator tick in parallel, ~1.3x the tick rate of one.
+echo "70-hil-vm: omnidrive + omnidrive-firmware (host side, before the VM boots)"
+bins=$(scripts/lib/artifact bin:omnidrive bin:omnidrive-firmware)
+omni=${bins%%$'\n'*} fw=${bins##*$'\n'}
 out=$(mktemp)
 trap 'rm -f "$out"' EXIT
-tests/vm/run-in-vm tests/hil/suite.sh "$target/debug/omnidrive" "$target/debug/omnidrive-firmware" \
-  "$target/release/omnidrive" "$target/release/omnidrive-firmware" 2>&1 | tee "$out"
+OMNIDRIVE_VM_SMP=${OMNIDRIVE_VM_SMP:-2} tests/vm/run-in-vm tests/hil/suite.sh "$omni" "$fw" 2>&1 | tee "$out"
 grep -q "hil-suite: PASS" "$out" || { echo "70-hil-vm: FAIL"; exit 1; }
 grep -q "vcan0" "$out" || { echo "70-hil-vm: FAIL: no vcan0 details in the log"; exit 1; }
 echo "70-hil-vm: ok"

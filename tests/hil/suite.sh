@@ -41,6 +41,15 @@ sleep 1
   --steps "${HIL_DEMO_STEPS:-8}" || { echo "hil-suite: demo --can vcan0 failed"; rc=1; fails+=("demo --can vcan0"); }
 t2=${EPOCHREALTIME/./}
 echo "hil-suite: demo --can vcan0 done after $(( (t2 - t1) / 1000 )) ms"
+# The bus tools stop here: the long original-look run below is the firmware's own CAN log
+# (decoded with the others). Every extra reader of vcan0 costs each frame a copy and a
+# wake-up in the emulated kernel: with candump and record still reading, its ticks ran at
+# ~60 % of the rate without them.
+kill -INT "$rec" 2>/dev/null || true
+wait "$rec" || { echo "hil-suite: omnidrive record failed: $(tail -3 "$out/record.out")"; rc=1; fails+=("omnidrive record"); }
+wait "$mon" || { echo "hil-suite: omnidrive monitor failed: $(tail -3 "$out/monitor.txt")"; rc=1; fails+=("omnidrive monitor"); }
+kill "$dump" 2>/dev/null || true
+wait "$dump" 2>/dev/null || true
 # The bundled student on the original look (the arena photo of ../shared/discorl) through
 # the firmware binary on vcan0: one full episode per task, rewards into out/pipeline/ for
 # the model card. Required under CI=true; elsewhere said and skipped when absent.
@@ -57,11 +66,6 @@ elif [ "${CI:-}" = true ]; then
 else
   echo "hil-suite: NOT RUN: original-look demo ($discorl absent)"
 fi
-kill -INT "$rec" 2>/dev/null || true
-wait "$rec" || { echo "hil-suite: omnidrive record failed: $(tail -3 "$out/record.out")"; rc=1; fails+=("omnidrive record"); }
-wait "$mon" || { echo "hil-suite: omnidrive monitor failed: $(tail -3 "$out/monitor.txt")"; rc=1; fails+=("omnidrive monitor"); }
-kill "$dump" 2>/dev/null || true
-wait "$dump" 2>/dev/null || true
 logs=("$out/bus.log")
 for l in "$out"/*/can.log "$out"/demo/firmware/can.log "$out"/demo-original/firmware/can.log; do [ -f "$l" ] && logs+=("$l"); done
 [ -f "$out/record.log" ] && logs+=("$out/record.log")
