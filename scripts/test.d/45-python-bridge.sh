@@ -29,8 +29,10 @@ fi
 # (`omnidrive sim robot --can vcan0 --lockstep`: each tick waits for the firmware's
 # Fw_Tick, never faster than real time), both started by the test fixture
 # (host/python/tests/live/test_live_bridge.py); the tests' timeouts are simulated time
-# (Robot(clock="bus")), so they do not depend on how fast the emulated VM runs. --speed 0.5
-# halves the bus rate so the Python processes in the one emulated CPU see every frame. OMNIDRIVE_BRIDGE_LIVE=0 skips this part;
+# (Robot(clock="bus")), so they do not depend on how fast the emulated VM runs. Two guest
+# CPUs and --speed 0.5 (half the bus rate) so the Python processes see every frame: on one
+# emulated CPU of a slow two-core host the Robot fell behind the bus and its socket dropped
+# Fw_Time_Sync frames (194 in one run). OMNIDRIVE_BRIDGE_LIVE=0 skips this part;
 # OMNIDRIVE_LIVE_TARGET=fake runs them against the Python fake firmware instead.
 if [ "${OMNIDRIVE_BRIDGE_LIVE:-1}" = 1 ]; then
   echo "45-python-bridge: omnidrive + omnidrive-firmware for the live tests (the workspace's one debug build)"
@@ -43,7 +45,7 @@ if [ "${OMNIDRIVE_BRIDGE_LIVE:-1}" = 1 ]; then
   OMNIDRIVE_LIVE_TARGET="${OMNIDRIVE_LIVE_TARGET:-hil}" \
   OMNIDRIVE_LIVE_FIRMWARE="$fw" \
   OMNIDRIVE_LIVE_SIM_CMD="$omni sim robot --can vcan0 --lockstep --speed 0.5 --wait-ms 10000 --report-every 5" \
-    tests/vm/run-in-vm "$py" -m pytest -q -rs -s -p no:cacheprovider \
+    OMNIDRIVE_VM_SMP="${OMNIDRIVE_VM_SMP:-2}" tests/vm/run-in-vm "$py" -m pytest -q -rs -s -p no:cacheprovider \
     --rootdir "$root/host/python" "$root/host/python/tests/live" 2>&1 | tee "$log"
   rc=${PIPESTATUS[0]}
   set -e

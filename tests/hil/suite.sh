@@ -51,12 +51,13 @@ wait "$mon" || { echo "hil-suite: omnidrive monitor failed: $(tail -3 "$out/moni
 kill "$dump" 2>/dev/null || true
 wait "$dump" 2>/dev/null || true
 # The bundled student on the original look (the arena photo of ../shared/discorl) through
-# the firmware binary on vcan0: one full episode per task, rewards into out/pipeline/ for
-# the model card. Required under CI=true; elsewhere said and skipped when absent.
+# the firmware binary on vcan0: one full episode per task of $HIL_ORIGINAL_TASKS (default all
+# three), rewards into out/pipeline/ for the model card. Required under CI=true; elsewhere
+# said and skipped when absent.
 discorl="${OMNIDRIVE_DISCORL:-$root/../shared/discorl}"
 if [ -f "$discorl/back_ground.jpg" ]; then
   mkdir -p "$root/out/pipeline"
-  "$omni_rel" demo --can vcan0 --firmware "$fw_rel" --out "$out/demo-original" --tasks TR,TC,TE --episodes 1 \
+  "$omni_rel" demo --can vcan0 --firmware "$fw_rel" --out "$out/demo-original" --tasks "${HIL_ORIGINAL_TASKS:-TR,TC,TE}" --episodes 1 \
     --steps "${HIL_ORIGINAL_STEPS:-251}" --seed "${HIL_ORIGINAL_SEED:-2026}" --assets "$discorl" \
     --json "$root/out/pipeline/demo-vcan0-original.json" || { echo "hil-suite: demo --can vcan0 --assets failed"; rc=1; fails+=("demo --can vcan0 --assets (original look)"); }
   t2b=${EPOCHREALTIME/./}
