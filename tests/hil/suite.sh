@@ -18,7 +18,11 @@ py=${OMNIDRIVE_PYTHON:-$root/.venv/bin/python}
 out=$(mktemp -d /tmp/hil-suite.XXXXXX)
 echo "hil-suite: kernel $(uname -r) $(uname -v)"
 ip -details link show vcan0
-candump -L vcan0 > "$out/bus.log" &
+# A 32 MiB receive buffer (SO_RCVBUFFORCE, root in the VM): under emulation candump is not
+# always scheduled in time, and with the default ~200 KiB it dropped frames (12 082 of the
+# flood scenario's 20 000 reached its log, and one frame of the demo that `omnidrive record`
+# saw was missing, failing the cross-check below).
+candump -r 33554432 -L vcan0 > "$out/bus.log" &
 dump=$!
 t0=${EPOCHREALTIME/./}
 rc=0
@@ -81,9 +85,23 @@ def frames(p):
     return [l.split()[2] for l in open(p) if l.startswith("(")]
 bus, rec = frames(sys.argv[1]), frames(sys.argv[2])
 assert len(rec) > 1000, f"record.log has only {len(rec)} frames"
-start = bus.index(rec[0])
-while bus[start:start + len(rec)] != rec:
-    start = bus.index(rec[0], start + 1)
+def contiguous_at(bus, rec):
+    """Where rec occurs in bus as one contiguous run, or None."""
+    i = -1
+    while True:
+        try:
+            i = bus.index(rec[0], i + 1)
+        except ValueError:
+            return None
+        if bus[i:i + len(rec)] == rec:
+            return i
+start = contiguous_at(bus, rec)
+if start is None:
+    from collections import Counter
+    missing = Counter(rec) - Counter(bus)
+    sys.exit(f"record.log ({len(rec)} frames) is not a contiguous run of candump's bus.log ({len(bus)} frames): "
+             f"{sum(missing.values())} of record's frames are not in bus.log at all (first: {list(missing)[:3]}); "
+             "either tool dropped frames or record reordered them")
 mon = [l for l in open(sys.argv[3]) if l.startswith("(")]
 named = [l for l in mon if "Axis" in l or "Fw_" in l]
 assert len(mon) == 300 and len(named) >= 290, (len(mon), len(named))
