@@ -77,36 +77,45 @@ for l in "$out"/*/can.log "$out"/demo/firmware/can.log "$out"/demo-original/firm
 drc=0
 "$py" tests/hil/decode_logs.py wheel-control/omnidrive.dbc "${logs[@]}" || { drc=$?; fails+=("decode_logs exit $drc"); }
 echo "hil-suite: decode_logs exit $drc"
-# record captured the same frames as candump (a contiguous run of them, in order);
-# monitor printed 300 decoded frames with DBC names.
+# record captured the same frames as candump: per CAN id (one sender each) a contiguous run
+# of candump's frames of that id, in order, none missing or extra. Not one contiguous run of
+# the whole bus: with two guest CPUs, frames that two senders put on vcan0 at the same time
+# are delivered by two CPUs' softirqs and two readers can see them interleaved differently
+# (a real multi-core robot computer behaves the same). Monitor printed 300 decoded frames.
 "$py" - "$out/bus.log" "$out/record.log" "$out/monitor.txt" <<'PY' || { drc=1; fails+=("record/monitor cross-check"); }
 import sys
+from collections import defaultdict
 def frames(p):
     return [l.split()[2] for l in open(p) if l.startswith("(")]
-bus, rec = frames(sys.argv[1]), frames(sys.argv[2])
-assert len(rec) > 1000, f"record.log has only {len(rec)} frames"
-def contiguous_at(bus, rec):
-    """Where rec occurs in bus as one contiguous run, or None."""
+def by_id(fs):
+    d = defaultdict(list)
+    for f in fs:
+        can_id, _, data = f.partition("#")
+        d[can_id].append(data)
+    return d
+def contiguous_at(seq, run):
+    """Where run occurs in seq as one contiguous run, or None."""
     i = -1
     while True:
         try:
-            i = bus.index(rec[0], i + 1)
+            i = seq.index(run[0], i + 1)
         except ValueError:
             return None
-        if bus[i:i + len(rec)] == rec:
+        if seq[i:i + len(run)] == run:
             return i
-start = contiguous_at(bus, rec)
-if start is None:
-    from collections import Counter
-    missing = Counter(rec) - Counter(bus)
-    sys.exit(f"record.log ({len(rec)} frames) is not a contiguous run of candump's bus.log ({len(bus)} frames): "
-             f"{sum(missing.values())} of record's frames are not in bus.log at all (first: {list(missing)[:3]}); "
-             "either tool dropped frames or record reordered them")
+bus, rec = frames(sys.argv[1]), frames(sys.argv[2])
+assert len(rec) > 1000, f"record.log has only {len(rec)} frames"
+bus_ids = by_id(bus)
+bad = [(cid, len(run)) for cid, run in sorted(by_id(rec).items()) if contiguous_at(bus_ids.get(cid, []), run) is None]
+if bad:
+    sys.exit(f"record.log vs candump's bus.log: for {len(bad)} CAN id(s) record's frames are not a contiguous "
+             f"run of candump's frames of that id (id, frames in record.log: {bad[:5]}): a tool dropped, "
+             "duplicated or reordered frames")
 mon = [l for l in open(sys.argv[3]) if l.startswith("(")]
 named = [l for l in mon if "Axis" in l or "Fw_" in l]
 assert len(mon) == 300 and len(named) >= 290, (len(mon), len(named))
-print(f"hil-suite: record.log = candump frames {start}..{start + len(rec)} of {len(bus)} in order; "
-      f"monitor decoded {len(named)}/{len(mon)} frames by DBC name")
+print(f"hil-suite: record.log = candump's frames, per CAN id one contiguous run in order ({len(rec)} of "
+      f"{len(bus)} frames, {len(by_id(rec))} ids); monitor decoded {len(named)}/{len(mon)} frames by DBC name")
 PY
 [ "$rc" -eq 0 ] && [ "$drc" -eq 0 ] && echo "hil-suite: PASS" && exit 0
 echo "hil-suite: FAIL: ${fails[*]:-unknown}"
