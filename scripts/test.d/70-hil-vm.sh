@@ -12,9 +12,9 @@ cd "$root"
 # build for them cost more CI time than it saved. Two guest CPUs (MTTCG on the host's two
 # cores): the firmware and the simulator tick in parallel, ~1.3x the tick rate of one.
 # The full-length original-look episode is one task's here (TE; any one shows the firmware
-# binary serving the student on vcan0): 251 steps, ~24 000 ticks, at 70-95 ticks/s under TCG ~5 min
-# of wall time per episode. The model card's figure has all three
-# (HIL_ORIGINAL_TASKS=TR,TC,TE, see docs/pipeline/README.md).
+# binary serving the student on vcan0): 251 steps, ~18 000 ticks, 2 min in a quiet run on
+# this machine (150 ticks/s), 3-4 min at the 70-95 ticks/s of slower runs. The model
+# card's figure has all three (HIL_ORIGINAL_TASKS=TR,TC,TE, see docs/pipeline/README.md).
 echo "70-hil-vm: omnidrive + omnidrive-firmware (host side, before the VM boots)"
 bins=$(scripts/lib/artifact bin:omnidrive bin:omnidrive-firmware)
 omni=${bins%%$'\n'*} fw=${bins##*$'\n'}

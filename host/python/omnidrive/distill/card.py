@@ -198,7 +198,8 @@ def model_card(run: Path, command: str, stage: str = "stage3",
             "",
             "In-process: the firmware's own Runner + ControlLoop on an in-process CAN bus; vcan0: the",
             "`omnidrive-firmware` binary as a child process on SocketCAN in the VM of the HIL suite",
-            "(`scripts/test.d/70-hil-vm.sh`, one full episode per task).",
+            "(`HIL_ORIGINAL_TASKS=TR,TC,TE scripts/test.d/70-hil-vm.sh`, one full episode per task;",
+            "CI runs the TE episode only).",
             "",
         ]
     dc = _load(extras.discorl)
