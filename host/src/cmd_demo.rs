@@ -31,7 +31,7 @@ use omnidrive_sim::hil::firmware::config::Config;
 use omnidrive_sim::hil::firmware::model::{ModelPolicy, verify};
 use omnidrive_sim::hil::link::{ExternalFirmware, in_process};
 use omnidrive_sim::hil::model::placeholder_blob;
-use omnidrive_sim::hil::plot::plot_trajectories;
+use omnidrive_sim::hil::report_png::plot_trajectories;
 use omnidrive_sim::hil::session::{run_tasks, sim_for};
 use omnidrive_sim::hil::{FirmwareSide, HilSim};
 use omnidrive_sim::teacher::Selection;

@@ -17,7 +17,7 @@ use std::path::PathBuf;
 use anyhow::Context;
 use clap::{Args, Subcommand};
 use omnidrive_sim::dataset::{DatasetConfig, SamplingMode, merge_datasets, write_dataset_driven, write_dataset_with};
-use omnidrive_sim::episode::scene_of;
+use omnidrive_sim::env_scene::scene_of;
 use omnidrive_sim::plot::{contact_sheet, frame_strip_png, trajectory_png};
 use omnidrive_sim::perturb::{Perturbation, PerturbationKind};
 use omnidrive_sim::progress::Progress;

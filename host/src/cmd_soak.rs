@@ -19,7 +19,7 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use omnidrive_sim::Task;
-use omnidrive_sim::hil::plot::plot_soak;
+use omnidrive_sim::hil::report_png::plot_soak;
 use omnidrive_sim::hil::soak::{SoakOptions, SoakReport, run_soak};
 use omnidrive_firmware::realtime::{Outcome, RealtimeReport};
 

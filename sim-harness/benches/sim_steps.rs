@@ -8,7 +8,7 @@
 //!   OMNIDRIVE_ASSETS=../shared/discorl cargo bench -p omnidrive-sim --bench sim_steps
 use std::time::Instant;
 
-use omnidrive_sim::episode::scene_of;
+use omnidrive_sim::env_scene::scene_of;
 use omnidrive_sim::rng::SimRng;
 use omnidrive_sim::{Action, Env, EnvConfig, Look, RenderConfig, Renderer, Task};
 

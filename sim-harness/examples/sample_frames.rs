@@ -2,7 +2,7 @@
 //! if a folder is given): `cargo run -p omnidrive-sim --example sample_frames -- OUT [ASSETS]`.
 use std::path::PathBuf;
 
-use omnidrive_sim::episode::scene_of;
+use omnidrive_sim::env_scene::scene_of;
 use omnidrive_sim::rng::SimRng;
 use omnidrive_sim::{Env, EnvConfig, Look, RenderConfig, Renderer, Task};
 

@@ -15,7 +15,7 @@
 use crate::arena::Action;
 use crate::env::{Env, EnvConfig};
 use crate::error::SimError;
-use crate::episode::scene_of;
+use crate::env_scene::scene_of;
 use crate::render::{Frame, FrameEffects, Renderer};
 use crate::rng::SimRng;
 use crate::task::Task;

@@ -11,7 +11,7 @@
 //! trajectory.
 use crate::arena::{Action, Point2};
 use crate::env::{Env, EnvConfig, StepResult};
-use crate::episode::scene_of;
+use crate::env_scene::scene_of;
 use crate::error::SimResult;
 use crate::ground_truth::GroundTruthState;
 use crate::randomize::{EpisodeRandomization, Randomization};

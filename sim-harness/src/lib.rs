@@ -9,7 +9,7 @@ pub mod arena;
 pub mod dataset;
 pub mod drive;
 pub mod env;
-pub mod episode;
+pub mod env_scene;
 pub mod error;
 pub mod eval;
 pub mod ground_truth;

@@ -16,7 +16,7 @@ use omnidrive_firmware::frame_header::FrameHeader;
 use omnidrive_firmware::frame_source::FrameMeta;
 use omnidrive_firmware::frame_source::shared::FramePublisher;
 
-use super::error::{HilError, HilResult};
+use super::failure::{HilError, HilResult};
 
 /// A sink for camera frames.
 pub trait CameraLink {

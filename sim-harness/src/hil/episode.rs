@@ -28,11 +28,11 @@ use omnidrive_wheel_control::protocol::ids;
 use omnidrive_wheel_control::supervisor::State;
 
 use super::camera::CameraLink;
-use super::error::{HilError, HilResult};
+use super::failure::{HilError, HilResult};
 use super::sim::{FirmwareSide, HilSim, TickSeen};
 use crate::arena::{self, Action, Point2};
 use crate::env::Env;
-use crate::episode::scene_of;
+use crate::env_scene::scene_of;
 use crate::render::{Frame, Renderer};
 use crate::rng::SimRng;
 use crate::teacher::{Oracle, Selection, Teacher, select};

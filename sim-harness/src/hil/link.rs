@@ -21,7 +21,7 @@ use omnidrive_runtime::control::{ControlLoop, Policy, TickReport};
 use omnidrive_wheel_control::protocol::firmware::ModelInfo;
 
 use super::camera::InProcessCamera;
-use super::error::{HilError, HilResult};
+use super::failure::{HilError, HilResult};
 use super::sim::FirmwareSide;
 
 /// See the module docs.

@@ -14,18 +14,18 @@
 
 pub mod camera;
 pub mod episode;
-pub mod error;
+pub mod failure;
 pub mod link;
 pub mod model;
 pub mod plant;
-pub mod plot;
 pub mod realtime;
+pub mod report_png;
 pub mod scenario;
 pub mod session;
 pub mod soak;
 pub mod sim;
 
-pub use error::{HilError, HilResult};
+pub use failure::{HilError, HilResult};
 pub use sim::{FirmwareSide, HilConfig, HilSim, TickSeen};
 
 /// The firmware crate the HIL drives (re-exported so the host CLI and the tests use the

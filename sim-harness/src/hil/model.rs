@@ -10,7 +10,7 @@ use omnidrive_runtime::format::{
     Dense, FlattenOrder, Header, InputSpec, Normalisation, Op, OpKind, Shape, TensorRef, WeightRef,
 };
 
-use super::error::{HilError, HilResult};
+use super::failure::{HilError, HilResult};
 
 /// Name recorded in the placeholder blob (and shown in `Fw_Model_Info`).
 pub const PLACEHOLDER_NAME: &str = "hil-placeholder";

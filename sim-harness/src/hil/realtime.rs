@@ -24,10 +24,10 @@ use omnidrive_runtime::control::TickReport;
 use omnidrive_wheel_control::protocol::CanFrame;
 
 use super::camera::CameraLink;
-use super::error::HilResult;
+use super::failure::HilResult;
 use super::sim::{FirmwareSide, HilSim};
 use crate::env::Env;
-use crate::episode::scene_of;
+use crate::env_scene::scene_of;
 use crate::render::{Frame, Renderer};
 use crate::rng::SimRng;
 use crate::world::Pose;

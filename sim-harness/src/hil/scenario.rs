@@ -15,7 +15,7 @@ use omnidrive_wheel_control::protocol::CanFrame;
 use omnidrive_wheel_control::protocol::firmware::{FaultCode, FaultKind, FwMessage, FwState, Mode, TeleopVelocity};
 
 use super::episode::{TickChecks, arm, is_running};
-use super::error::{HilError, HilResult};
+use super::failure::{HilError, HilResult};
 use super::sim::{FirmwareSide, HilSim, TickSeen};
 
 /// One fault scenario.

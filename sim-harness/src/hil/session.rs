@@ -6,7 +6,7 @@ use omnidrive_firmware::config::Config;
 use omnidrive_firmware::transport::Transport;
 
 use super::episode::{Driver, EpisodeOptions, EpisodeResult, TickChecks, run_episode};
-use super::error::HilResult;
+use super::failure::HilResult;
 use super::scenario::Bounds;
 use super::sim::{FirmwareSide, HilConfig, HilSim};
 use crate::env::{Env, EnvConfig};

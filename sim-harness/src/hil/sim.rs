@@ -25,7 +25,7 @@ use omnidrive_wheel_control::protocol::CanFrame;
 use omnidrive_wheel_control::protocol::firmware::{self, Counters, FwMessage, Status, TimeSync};
 
 use omnidrive_virtual_odrive::{Drive, OdriveParams, VirtualAxes};
-use super::error::{HilError, HilResult};
+use super::failure::{HilError, HilResult};
 use super::plant::Plant;
 
 /// The firmware end of the lockstep bus.

@@ -30,7 +30,7 @@ use omnidrive_wheel_control::protocol::firmware::{FwMessage, FwState, Mode};
 use omnidrive_wheel_control::protocol::ids;
 
 use super::camera::{CameraLink, InProcessCamera};
-use super::error::{HilError, HilResult};
+use super::failure::{HilError, HilResult};
 use super::realtime::{CameraFeed, Pacer, ServeOptions, ServeStats, rss_kib, serve};
 use super::session::sim_for;
 use crate::env::{Env, EnvConfig};

@@ -6,7 +6,7 @@ use std::path::Path;
 use plotters::prelude::*;
 
 use super::episode::EpisodeResult;
-use super::error::{HilError, HilResult};
+use super::failure::{HilError, HilResult};
 use crate::arena::{ARENA_MAX, ARENA_MIN};
 
 const COLOURS: [RGBColor; 6] = [BLUE, RED, GREEN, MAGENTA, CYAN, RGBColor(255, 140, 0)];
