@@ -2,6 +2,7 @@
 //! the same output for the same input and ISA.
 
 mod arena;
+mod ops;
 mod output;
 
 use core::fmt;
@@ -10,13 +11,11 @@ use core::ops::Range;
 pub use output::{Output, UniformSource};
 
 use crate::Model;
-use crate::format::{FlattenOrder, Op, OpKind, TensorRef, WeightRef, conv_out_shape};
-use crate::kernels::conv::ConvGeom;
-use crate::kernels::dense::{self, Unary};
-use crate::kernels::pool::{self, PoolGeom};
-use crate::kernels::{self, Isa};
+use crate::format::{Op, OpKind, TensorRef, WeightRef};
+use crate::kernels::Isa;
+use crate::kernels::dense::Unary;
 use crate::preprocess::{self, Frame, FrameError};
-use arena::{Split, disjoint_mut};
+use ops::activation::Activation;
 
 /// Why an inference did not produce an output.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -77,6 +76,15 @@ fn range(t: &TensorRef) -> Range<usize> {
 
 const SPLIT: RunError = RunError::Internal("tensor ranges overlap or leave the arena");
 
+/// Where [`Model::run_ops`] is around one op when it calls its hook.
+#[derive(Clone, Copy)]
+enum OpEdge {
+    /// The op is about to run.
+    Start,
+    /// The op ran without error.
+    End,
+}
+
 impl Model<'_> {
     fn check_arena(&self, arena: &[f32]) -> Result<(), RunError> {
         let needed = self.required_arena_len();
@@ -123,18 +131,7 @@ impl Model<'_> {
     /// Runs the graph with the given kernel ISA (benchmarks, cross-ISA tests). Consumes the
     /// input like [`Model::run`].
     pub fn run_with_isa(&self, isa: Isa, arena: &mut [f32]) -> Result<Output, RunError> {
-        self.check_arena(arena)?;
-        if !isa.available() {
-            return Err(RunError::IsaUnavailable(isa));
-        }
-        for op in self.header().ops.iter() {
-            self.exec(isa, op, arena)?;
-        }
-        let logits = arena.get(range(&self.header().logits)).ok_or(SPLIT)?;
-        if logits.iter().any(|x| !x.is_finite()) {
-            return Err(RunError::NonFiniteOutput);
-        }
-        Ok(Output::from_logits(logits))
+        self.run_ops(isa, arena, |_, _| {})
     }
 
     /// Like [`Model::run_with_isa`], also storing each op's wall time (seconds) into
@@ -159,16 +156,34 @@ impl Model<'_> {
         op_seconds: &mut [f64],
         mut clock: impl FnMut() -> f64,
     ) -> Result<Output, RunError> {
+        let mut t = 0.0;
+        self.run_ops(isa, arena, |i, at| match at {
+            OpEdge::Start => t = clock(),
+            OpEdge::End => {
+                if let Some(s) = op_seconds.get_mut(i) {
+                    *s = clock() - t;
+                }
+            }
+        })
+    }
+
+    /// The one run loop: checks the arena and `isa`, executes every op (calling
+    /// `on_op(i, Start)` before and `on_op(i, End)` after op `i` succeeds), then reads and
+    /// checks the logits. Generic, so an empty `on_op` compiles away.
+    fn run_ops(
+        &self,
+        isa: Isa,
+        arena: &mut [f32],
+        mut on_op: impl FnMut(usize, OpEdge),
+    ) -> Result<Output, RunError> {
         self.check_arena(arena)?;
         if !isa.available() {
             return Err(RunError::IsaUnavailable(isa));
         }
         for (i, op) in self.header().ops.iter().enumerate() {
-            let t = clock();
+            on_op(i, OpEdge::Start);
             self.exec(isa, op, arena)?;
-            if let Some(s) = op_seconds.get_mut(i) {
-                *s = clock() - t;
-            }
+            on_op(i, OpEdge::End);
         }
         let logits = arena.get(range(&self.header().logits)).ok_or(SPLIT)?;
         if logits.iter().any(|x| !x.is_finite()) {
@@ -184,127 +199,30 @@ impl Model<'_> {
             .ok_or(RunError::Internal("weight out of bounds"))
     }
 
+    /// [`Model::weight`] of an optional bias.
+    fn bias(&self, b: &Option<WeightRef>) -> Result<Option<&[f32]>, RunError> {
+        match b {
+            Some(b) => Ok(Some(self.weight(b)?)),
+            None => Ok(None),
+        }
+    }
+
+    /// Executes one op: dispatches on its kind to the file in `ops/` that runs it.
     fn exec(&self, isa: Isa, op: &Op, arena: &mut [f32]) -> Result<(), RunError> {
-        let (ins, outs) = (op.input.shape, op.output.shape);
-        let (inr, outr) = (range(&op.input), range(&op.output));
-        let kernel_err = |_| RunError::Internal("kernel slice lengths do not match the geometry");
         match &op.kind {
-            OpKind::Conv2d(c) => {
-                let co =
-                    conv_out_shape(ins, c, outs.c).ok_or(RunError::Internal("conv geometry"))?;
-                let g = ConvGeom {
-                    ih: ins.h as usize,
-                    iw: ins.w as usize,
-                    cin: ins.c as usize,
-                    oh: co.h as usize,
-                    ow: co.w as usize,
-                    cout: co.c as usize,
-                    kh: c.kernel[0] as usize,
-                    kw: c.kernel[1] as usize,
-                    sh: c.stride[0] as usize,
-                    sw: c.stride[1] as usize,
-                    pt: c.pad[0] as usize,
-                    pl: c.pad[1] as usize,
-                };
-                let w = self.weight(&c.weights)?;
-                let b = match &c.bias {
-                    Some(b) => Some(self.weight(b)?),
-                    None => None,
-                };
-                match &c.pool {
-                    None => {
-                        let s = Split::new(arena, outr).ok_or(SPLIT)?;
-                        let x = s.read(inr).ok_or(SPLIT)?;
-                        kernels::conv2d(isa, &g, x, w, b, c.relu, None, s.out).map_err(kernel_err)
-                    }
-                    Some(fp) => {
-                        let pg = PoolGeom::new(&fp.pool, co, outs);
-                        let sc = fp.scratch as usize;
-                        let scr = sc..sc + pg.kh * g.ow * g.cout;
-                        let [x, o, ring] = disjoint_mut(arena, [inr, outr, scr]).ok_or(SPLIT)?;
-                        kernels::conv2d(isa, &g, x, w, b, c.relu, Some((&pg, ring)), o)
-                            .map_err(kernel_err)
-                    }
-                }
+            OpKind::Conv2d(c) => ops::conv::exec(self, isa, op, c, arena),
+            OpKind::MaxPool(p) => ops::pool::exec_max(op, p, arena),
+            OpKind::AvgPool(p) => ops::pool::exec_avg(op, p, arena),
+            OpKind::GlobalAvgPool => ops::pool::exec_global(op, arena),
+            OpKind::Dense(d) => ops::dense::exec(self, op, d, arena),
+            OpKind::Flatten { order } => ops::flatten::exec(op, *order, arena),
+            OpKind::Add { rhs } => ops::add::exec(op, rhs, arena),
+            OpKind::Relu => ops::activation::exec(op, Activation::Unary(Unary::Relu), arena),
+            OpKind::Tanh => ops::activation::exec(op, Activation::Unary(Unary::Tanh), arena),
+            OpKind::Clip { min, max } => {
+                ops::activation::exec(op, Activation::Unary(Unary::Clip(*min, *max)), arena)
             }
-            OpKind::MaxPool(p) | OpKind::AvgPool(p) => {
-                let pg = PoolGeom::new(p, ins, outs);
-                let s = Split::new(arena, outr).ok_or(SPLIT)?;
-                let x = s.read(inr).ok_or(SPLIT)?;
-                if matches!(op.kind, OpKind::MaxPool(_)) {
-                    pool::max_pool(&pg, x, s.out);
-                } else {
-                    pool::avg_pool(&pg, x, s.out);
-                }
-                Ok(())
-            }
-            OpKind::GlobalAvgPool => {
-                let s = Split::new(arena, outr).ok_or(SPLIT)?;
-                let x = s.read(inr).ok_or(SPLIT)?;
-                pool::global_avg_pool(ins.c as usize, (ins.h * ins.w) as usize, x, s.out);
-                Ok(())
-            }
-            OpKind::Dense(d) => {
-                let w = self.weight(&d.weights)?;
-                let b = match &d.bias {
-                    Some(b) => Some(self.weight(b)?),
-                    None => None,
-                };
-                let s = Split::new(arena, outr).ok_or(SPLIT)?;
-                let x = s.read(inr).ok_or(SPLIT)?;
-                dense::dense(x, w, b, d.relu, s.out);
-                Ok(())
-            }
-            OpKind::Flatten { order } => match order {
-                FlattenOrder::Hwc if inr == outr => Ok(()),
-                FlattenOrder::Hwc => {
-                    let s = Split::new(arena, outr).ok_or(SPLIT)?;
-                    s.out.copy_from_slice(s.read(inr).ok_or(SPLIT)?);
-                    Ok(())
-                }
-                FlattenOrder::Chw => {
-                    let s = Split::new(arena, outr).ok_or(SPLIT)?;
-                    let x = s.read(inr).ok_or(SPLIT)?;
-                    dense::flatten_chw(ins.c as usize, (ins.h * ins.w) as usize, x, s.out);
-                    Ok(())
-                }
-            },
-            OpKind::Add { rhs } => {
-                let rr = range(rhs);
-                let s = Split::new(arena, outr.clone()).ok_or(SPLIT)?;
-                let other = match (inr == outr, rr == outr) {
-                    (true, true) => None,
-                    (true, false) => Some(s.read(rr).ok_or(SPLIT)?),
-                    (false, true) => Some(s.read(inr).ok_or(SPLIT)?),
-                    (false, false) => {
-                        let (a, b) = (s.read(inr).ok_or(SPLIT)?, s.read(rr).ok_or(SPLIT)?);
-                        for ((o, &x), &y) in s.out.iter_mut().zip(a).zip(b) {
-                            *o = x + y;
-                        }
-                        return Ok(());
-                    }
-                };
-                match other {
-                    None => s.out.iter_mut().for_each(|o| *o += *o),
-                    Some(y) => s.out.iter_mut().zip(y).for_each(|(o, &y)| *o += y),
-                }
-                Ok(())
-            }
-            OpKind::Relu | OpKind::Tanh | OpKind::Clip { .. } | OpKind::Softmax => {
-                let s = Split::new(arena, outr.clone()).ok_or(SPLIT)?;
-                if inr != outr {
-                    s.out.copy_from_slice(s.read(inr).ok_or(SPLIT)?);
-                }
-                match op.kind {
-                    OpKind::Relu => dense::unary_in_place(Unary::Relu, s.out),
-                    OpKind::Tanh => dense::unary_in_place(Unary::Tanh, s.out),
-                    OpKind::Clip { min, max } => {
-                        dense::unary_in_place(Unary::Clip(min, max), s.out)
-                    }
-                    _ => dense::softmax_in_place(s.out),
-                }
-                Ok(())
-            }
+            OpKind::Softmax => ops::activation::exec(op, Activation::Softmax, arena),
         }
     }
 }

@@ -20,6 +20,12 @@ mod x86 {
     use super::pool::PoolGeom;
     use super::simd::{Avx2, Avx512};
 
+    /// [`conv2d_generic`] with AVX-512F kernels.
+    ///
+    /// # Safety
+    /// The caller must have checked that the CPU supports AVX-512F
+    /// ([`Isa::Avx512`](super::Isa::Avx512)`.available()`), and the slices and geometry must
+    /// satisfy [`conv2d_generic`]'s contract (as checked by [`conv2d`](super::conv2d)).
     #[target_feature(enable = "avx512f")]
     pub(super) unsafe fn conv_avx512(
         g: &ConvGeom,
@@ -35,6 +41,12 @@ mod x86 {
         unsafe { conv2d_generic::<Avx512, 6, 4, 4>(g, input, w, bias, relu, pool, out) }
     }
 
+    /// [`conv2d_generic`] with AVX2 + FMA kernels.
+    ///
+    /// # Safety
+    /// The caller must have checked that the CPU supports AVX2 and FMA
+    /// ([`Isa::Avx2Fma`](super::Isa::Avx2Fma)`.available()`), and the slices and geometry
+    /// must satisfy [`conv2d_generic`]'s contract (as checked by [`conv2d`](super::conv2d)).
     #[target_feature(enable = "avx2,fma")]
     pub(super) unsafe fn conv_avx2(
         g: &ConvGeom,
@@ -58,6 +70,12 @@ mod arm {
     use super::pool::PoolGeom;
     use super::simd::Neon;
 
+    /// [`conv2d_generic`] with NEON kernels.
+    ///
+    /// # Safety
+    /// The caller must have checked that the CPU supports NEON
+    /// ([`Isa::Neon`](super::Isa::Neon)`.available()`), and the slices and geometry must
+    /// satisfy [`conv2d_generic`]'s contract (as checked by [`conv2d`](super::conv2d)).
     #[target_feature(enable = "neon")]
     pub(super) unsafe fn conv_neon(
         g: &ConvGeom,
