@@ -240,8 +240,7 @@ pub fn demo(args: &DemoArgs) -> Result<()> {
         None => {
             println!("firmware: in-process (Runner + ControlLoop on an in-process CAN bus), lockstep virtual time");
             let (info, _) = verify(choice.blob(), Path::new("<demo>"), cfg.frames.width, cfg.frames.height)?;
-            let mut policy = ModelPolicy::new(choice.blob()).map_err(|e| anyhow::anyhow!("model: {e:?}"))?;
-            policy.set_measure_time(false);
+            let policy = ModelPolicy::new(choice.blob()).map_err(|e| anyhow::anyhow!("model: {e:?}"))?;
             let mut rig = in_process(&cfg, policy, Some(info))?;
             let mut sim = sim_for(&cfg, rig.sim_bus)?;
             let mut cam = rig.camera;

@@ -389,8 +389,7 @@ fn scenario_in_process(cfg: &Config, choice: &PolicyChoice, s: Scenario, bounds:
     }
     let cfg = &cfg;
     let (info, _) = verify(choice.blob(), Path::new("<hil>"), cfg.frames.width, cfg.frames.height)?;
-    let mut policy = ModelPolicy::new(choice.blob()).map_err(|e| anyhow::anyhow!("model: {e:?}"))?;
-    policy.set_measure_time(false);
+    let policy = ModelPolicy::new(choice.blob()).map_err(|e| anyhow::anyhow!("model: {e:?}"))?;
     let rig = in_process(cfg, policy, Some(info))?;
     let mut fw = rig.firmware;
     let mut inj = InProcessInjector::new(fw.bus.clone(), rig.foreign_bus);

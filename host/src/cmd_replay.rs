@@ -169,9 +169,7 @@ pub fn replay<F: FrameSource>(
 ) -> anyhow::Result<ReplayReport> {
     let (w, h) = (cfg.frames.width, cfg.frames.height);
     let (info, _) = model::verify(blob, blob_path, w, h)?;
-    let mut policy = ModelPolicy::new(blob).context("loading the model")?;
-    // Lockstep: inference time is reported as 0, as in the recorded run.
-    policy.set_measure_time(false);
+    let policy = ModelPolicy::new(blob).context("loading the model")?;
     let control = ControlLoop::new(policy, cfg.control_config(Some(info)))
         .map_err(|e| anyhow::anyhow!("control loop refused the config: {e:?}"))?;
     // Queue large enough for the largest burst of inputs between two syncs.

@@ -35,8 +35,7 @@ const TICK_US: u64 = 10_000;
 fn make_recording(dir: &Path, cfg_path: &Path, blob: &[u8]) -> usize {
     let cfg = Config::load(cfg_path).expect("config");
     let (info, _) = omnidrive_firmware::model::verify(blob, Path::new("m"), CAM.0, CAM.1).unwrap();
-    let mut policy = ModelPolicy::new(blob).unwrap();
-    policy.set_measure_time(false);
+    let policy = ModelPolicy::new(blob).unwrap();
     let control = ControlLoop::new(policy, cfg.control_config(Some(info))).unwrap();
     let bus = InProcessBus::new(512);
     let log = std::fs::File::create(dir.join("run.log")).unwrap();

@@ -12,6 +12,7 @@ use omnidrive_virtual_odrive::cansimple::{self, AxisState};
 use omnidrive_wheel_control::protocol::CanFrame;
 use omnidrive_wheel_control::protocol::firmware::{self, FwMessage};
 use omnidrive_wheel_control::supervisor::{FrameBuf, State, Supervisor, SupervisorConfig, TickBuf};
+use omnidrive_wheel_control::time::Instant;
 
 use crate::outln;
 use crate::platform::Hex;
@@ -83,10 +84,10 @@ impl Rig {
         self.axes.advance(self.now, &mut |f| overflow |= heard.push(f).is_err());
         for f in &heard {
             self.print("rx", f);
-            self.sup.on_frame(self.now, f);
+            self.sup.on_frame(Instant::from_micros(self.now), f);
         }
         let mut out: TickBuf<CanFrame> = FrameBuf::new();
-        self.sup.tick(self.now, &mut out).map_err(|_| Error::Overflow)?;
+        self.sup.tick(Instant::from_micros(self.now), &mut out).map_err(|_| Error::Overflow)?;
         let mut answers = Answers::new();
         for f in out.iter() {
             self.print("tx", f);
@@ -94,7 +95,7 @@ impl Rig {
         }
         for f in &answers {
             self.print("rx", f);
-            self.sup.on_frame(self.now, f);
+            self.sup.on_frame(Instant::from_micros(self.now), f);
         }
         if overflow { Err(Error::Overflow) } else { Ok(()) }
     }
@@ -107,7 +108,7 @@ pub fn run() -> Result<u32, Error> {
     let axes = VirtualAxes::on_nodes(NODES, |p| p).ok_or(Error::Setup("node ids"))?;
     let mut rig = Rig { sup, axes, now: 0, frames: 0 };
     outln!("{:>8} arm", rig.now);
-    rig.sup.arm(rig.now).map_err(|_| Error::Setup("arm refused while Disarmed"))?;
+    rig.sup.arm(Instant::from_micros(rig.now)).map_err(|_| Error::Setup("arm refused while Disarmed"))?;
     while rig.sup.state() == State::Arming {
         rig.step()?;
     }
@@ -115,13 +116,13 @@ pub fn run() -> Result<u32, Error> {
         return Err(Error::NotRunning(rig.sup.state()));
     }
     outln!("{:>8} Running (watchdog verified: {})", rig.now, rig.sup.watchdog_verified());
-    rig.sup.set_wheel_setpoints(rig.now, SETPOINT).map_err(|_| Error::Setup("setpoint refused"))?;
+    rig.sup.set_wheel_setpoints(Instant::from_micros(rig.now), SETPOINT).map_err(|_| Error::Setup("setpoint refused"))?;
     for _ in 0..3 {
         rig.step()?;
     }
     let estop: CanFrame = firmware::encode(&FwMessage::Estop).map_err(|_| Error::Setup("e-stop frame"))?;
     rig.print("host", &estop);
-    rig.sup.on_frame(rig.now, &estop);
+    rig.sup.on_frame(Instant::from_micros(rig.now), &estop);
     // the stop burst goes out on the next tick; two heartbeat periods show the nodes IDLE
     for _ in 0..20 {
         rig.step()?;

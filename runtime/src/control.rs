@@ -1,8 +1,8 @@
 //! The robot's control-loop core: one pure, allocation-free state machine that owns
 //! the policy (model + arena), the safety supervisor, the motion controller and the
 //! odometry, and turns "CAN frames received + maybe a new camera frame" into "CAN
-//! frames to send" once per control tick. Time comes in as `now_us` (monotonic or
-//! lockstep virtual time); I/O is the caller's (the Linux firmware, the simulator's
+//! frames to send" once per control tick. Time comes in as an [`Instant`] or a [`Clock`]
+//! (monotonic, or lockstep virtual time frozen for the tick); I/O is the caller's (the Linux firmware, the simulator's
 //! in-process HIL, tests), so the same code runs everywhere and lockstep runs are
 //! repeatable bit for bit.
 //!
@@ -53,6 +53,7 @@ use omnidrive_wheel_control::motion::{
 };
 use omnidrive_wheel_control::odometry::{Odometry, Pose2};
 use omnidrive_wheel_control::protocol::CanFrame;
+use omnidrive_wheel_control::time::{Clock, Duration, Instant};
 use omnidrive_wheel_control::protocol::firmware::{
     self, ActionProbs, FwMessage, Mode, ModelInfo, Status, StatusFlags, TimeSync,
 };
@@ -220,15 +221,15 @@ pub struct ControlLoop<P: Policy> {
     command: Option<MotionCommand>,
     /// A policy command waiting for the current step to finish.
     pending: Option<MotionCommand>,
-    decision_at: Option<u64>,
+    decision_at: Option<Instant>,
     deadman_tripped: bool,
     was_running: bool,
-    last_tick_us: Option<u64>,
-    next_status_us: u64,
+    last_tick_at: Option<Instant>,
+    next_status_at: Instant,
     status_periods: u32,
     encoder_pos: [f32; NUM_WHEELS],
     encoder_fresh: u8,
-    last_odom_us: Option<u64>,
+    last_odom_at: Option<Instant>,
     odom_seq: u16,
     last_action: Option<u8>,
     last_frame_seq: u64,
@@ -308,12 +309,12 @@ impl<P: Policy> ControlLoop<P> {
             decision_at: None,
             deadman_tripped: false,
             was_running: false,
-            last_tick_us: None,
-            next_status_us: 0,
+            last_tick_at: None,
+            next_status_at: Instant::ZERO,
             status_periods: 0,
             encoder_pos: [0.0; NUM_WHEELS],
             encoder_fresh: 0,
-            last_odom_us: None,
+            last_odom_at: None,
             odom_seq: 0,
             last_action: None,
             last_frame_seq: 0,
@@ -370,7 +371,7 @@ impl<P: Policy> ControlLoop<P> {
         let ok = self.odom.reset(pose).is_ok();
         if ok {
             self.encoder_fresh = 0;
-            self.last_odom_us = None;
+            self.last_odom_at = None;
         }
         ok
     }
@@ -381,37 +382,37 @@ impl<P: Policy> ControlLoop<P> {
     }
 
     /// Reports a transmit failure or bus-off: the supervisor latches a comms fault.
-    pub fn on_comms_error(&mut self, now_us: u64, err: CommsError) {
-        self.sup.on_comms_error(now_us, err);
+    pub fn on_comms_error(&mut self, now: Instant, err: CommsError) {
+        self.sup.on_comms_error(now, err);
     }
 
     /// Reports a lockstep clock problem: the supervisor latches Fault(Clock) and the
     /// stop burst goes out on the next tick.
-    pub fn on_clock_fault(&mut self, now_us: u64, fault: supervisor::ClockFault) {
-        self.sup.on_clock_fault(now_us, fault);
+    pub fn on_clock_fault(&mut self, now: Instant, fault: supervisor::ClockFault) {
+        self.sup.on_clock_fault(now, fault);
     }
 
     /// Host e-stop through the API (same as a `Fw_Estop` frame).
-    pub fn estop(&mut self, now_us: u64) {
-        self.sup.estop(now_us, supervisor::EStopSource::Host);
+    pub fn estop(&mut self, now: Instant) {
+        self.sup.estop(now, supervisor::EStopSource::Host);
     }
 
     /// Feeds one received frame now (instead of, or in addition to, `TickInput::frames`).
-    pub fn on_frame(&mut self, now_us: u64, frame: &CanFrame) -> Inbound {
-        let inbound = self.sup.on_frame(now_us, frame);
+    pub fn on_frame(&mut self, now: Instant, frame: &CanFrame) -> Inbound {
+        let inbound = self.sup.on_frame(now, frame);
         match inbound {
             Inbound::Encoder { wheel, pos_rev, .. } if wheel < NUM_WHEELS => {
                 self.encoder_pos[wheel] = pos_rev;
                 self.encoder_fresh |= 1 << wheel;
             }
-            Inbound::HostCommand(cmd) => self.host_command(now_us, cmd),
+            Inbound::HostCommand(cmd) => self.host_command(now, cmd),
             Inbound::Sync(t) => self.last_sync = Some(t),
             _ => {}
         }
         inbound
     }
 
-    fn host_command(&mut self, now_us: u64, cmd: FwMessage) {
+    fn host_command(&mut self, now: Instant, cmd: FwMessage) {
         let teleop = self.mode == Mode::Teleop;
         let command = match cmd {
             FwMessage::SetMode(m) => {
@@ -449,11 +450,16 @@ impl<P: Policy> ControlLoop<P> {
         };
         if self.sup.state() == State::Running {
             self.command = Some(command);
-            self.decision_at = Some(now_us);
+            self.decision_at = Some(now);
         }
     }
 
-    fn run_policy(&mut self, now_us: u64, frame: &CameraFrame<'_>) -> Option<Decision> {
+    fn run_policy(
+        &mut self,
+        now: Instant,
+        clock: &dyn Clock,
+        frame: &CameraFrame<'_>,
+    ) -> Option<Decision> {
         if !frame.is_consistent() {
             self.counters.bad_frames = self.counters.bad_frames.saturating_add(1);
             return None;
@@ -462,7 +468,7 @@ impl<P: Policy> ControlLoop<P> {
             self.counters.frames_skipped = self.counters.frames_skipped.saturating_add(1);
             return None;
         }
-        let d = match self.policy.decide(frame) {
+        let d = match self.policy.decide(clock, frame) {
             Ok(d) => d,
             Err(_) => {
                 self.counters.policy_errors = self.counters.policy_errors.saturating_add(1);
@@ -481,7 +487,7 @@ impl<P: Policy> ControlLoop<P> {
             }
         };
         self.last_action = Some(act.index());
-        self.decision_at = Some(now_us);
+        self.decision_at = Some(now);
         let cmd = match (act, self.cfg.policy_motion) {
             (DiscreteAction::Stop, _) => MotionCommand::Stop,
             (a, PolicyMotion::Step) => MotionCommand::Step(a),
@@ -496,15 +502,15 @@ impl<P: Policy> ControlLoop<P> {
         Some(d)
     }
 
-    fn update_odometry(&mut self, now_us: u64) {
+    fn update_odometry(&mut self, now: Instant) {
         if self.encoder_fresh != (1 << NUM_WHEELS) - 1 {
             return;
         }
         self.encoder_fresh = 0;
         let dt = self
-            .last_odom_us
-            .map_or(0.0, |t| now_us.saturating_sub(t) as f32 * 1e-6);
-        self.last_odom_us = Some(now_us);
+            .last_odom_at
+            .map_or(0.0, |t| (now - t).as_secs_f32());
+        self.last_odom_at = Some(now);
         if self
             .odom
             .update_from_positions(&self.kin, self.encoder_pos, dt)
@@ -514,31 +520,34 @@ impl<P: Policy> ControlLoop<P> {
         }
     }
 
-    /// One control tick at `now_us` (see the module docs). `out` needs room for
-    /// [`MAX_OUT_FRAMES_PER_TICK`] frames; frames that do not fit are counted in the
-    /// report (a pending stop burst is retried by the supervisor).
+    /// One control tick (see the module docs) at `clock.now()`, read once; the policy
+    /// times its decision on the same clock (lockstep passes its virtual time, an
+    /// [`Instant`]: a stopped clock, so the decision takes 0 µs and runs repeat bit for
+    /// bit). `out` needs room for [`MAX_OUT_FRAMES_PER_TICK`] frames; frames that do not
+    /// fit are counted in the report (a pending stop burst is retried by the supervisor).
     pub fn tick<S: FrameSink<CanFrame>>(
         &mut self,
-        now_us: u64,
+        clock: &dyn Clock,
         input: TickInput<'_>,
         out: &mut S,
     ) -> TickReport {
+        let now = clock.now();
         self.last_sync = None;
         for f in input.frames {
-            self.on_frame(now_us, f);
+            self.on_frame(now, f);
         }
         let dt = self
-            .last_tick_us
-            .map_or(0.0, |t| now_us.saturating_sub(t) as f32 * 1e-6);
-        self.last_tick_us = Some(now_us);
-        self.update_odometry(now_us);
+            .last_tick_at
+            .map_or(0.0, |t| (now - t).as_secs_f32());
+        self.last_tick_at = Some(now);
+        self.update_odometry(now);
 
         let running = self.note_running();
 
-        let decision = input.camera.and_then(|c| self.run_policy(now_us, &c));
+        let decision = input.camera.and_then(|c| self.run_policy(now, clock, &c));
 
         let before = self.motion.status();
-        let (body, setpoints) = self.drive(now_us, dt, running);
+        let (body, setpoints) = self.drive(now, dt, running);
         let step_finished_now = !before.step_finished() && self.motion.status().step_finished();
 
         let mut em = Counted {
@@ -547,8 +556,8 @@ impl<P: Policy> ControlLoop<P> {
             dropped: 0,
         };
         // Sent/dropped are counted by `em`; a SinkFull result is already in `dropped`.
-        let _ = self.sup.tick(now_us, &mut em);
-        self.telemetry(now_us, step_finished_now, &mut em);
+        let _ = self.sup.tick(now, &mut em);
+        self.telemetry(now, step_finished_now, &mut em);
 
         TickReport {
             state: self.sup.state(),
@@ -580,16 +589,16 @@ impl<P: Policy> ControlLoop<P> {
         running
     }
 
-    /// Steps the motion controller by `dt` seconds at `now_us` and hands its motor
+    /// Steps the motion controller by `dt` seconds at `now` and hands its motor
     /// velocities to the supervisor, with the decision deadman in between (module docs,
     /// steps 4 and 5). Returns the body velocity and setpoints commanded.
-    fn drive(&mut self, now_us: u64, dt: f32, running: bool) -> (BodyVelocity, [f32; NUM_WHEELS]) {
+    fn drive(&mut self, now: Instant, dt: f32, running: bool) -> (BodyVelocity, [f32; NUM_WHEELS]) {
         let mut body = BodyVelocity::ZERO;
         let mut setpoints = [0.0f32; NUM_WHEELS];
         if running {
             let fresh = self
                 .decision_at
-                .is_some_and(|t| now_us.saturating_sub(t) <= self.cfg.decision_timeout_us);
+                .is_some_and(|t| now - t <= Duration::from_micros(self.cfg.decision_timeout_us));
             if fresh {
                 self.deadman_tripped = false;
                 let mut command = self.command.take();
@@ -607,7 +616,7 @@ impl<P: Policy> ControlLoop<P> {
                 if matches!(m.status, MotionStatus::Stepping { .. }) {
                     // A step is one decision: it stays fresh until the step ends (bounded
                     // by the motion controller's step timeout); the deadman counts from there.
-                    self.decision_at = Some(now_us);
+                    self.decision_at = Some(now);
                 }
             } else {
                 if !self.deadman_tripped && self.decision_at.is_some() {
@@ -620,7 +629,7 @@ impl<P: Policy> ControlLoop<P> {
                 self.command = None;
             }
             // A refusal (non-finite, too fast) makes the supervisor send zero this tick.
-            let _ = self.sup.set_wheel_setpoints(now_us, setpoints);
+            let _ = self.sup.set_wheel_setpoints(now, setpoints);
         } else {
             self.motion.reset();
             self.pending = None;
@@ -637,31 +646,33 @@ impl<P: Policy> ControlLoop<P> {
     /// and telemetry stay on [`ControlLoop::tick`]; a decision that has to wait (a step
     /// under way) is taken by the tick that finds the step finished, as in
     /// [`ControlLoop::tick`]. Outside Running in auto mode the frame is counted as
-    /// skipped, as a tick would. `out` needs room for [`MAX_OUT_FRAMES_PER_TICK`].
+    /// skipped, as a tick would. `out` needs room for [`MAX_OUT_FRAMES_PER_TICK`]. Time
+    /// as in [`ControlLoop::tick`]: `clock.now()` read once, the policy timed on `clock`.
     pub fn on_camera<S: FrameSink<CanFrame>>(
         &mut self,
-        now_us: u64,
+        clock: &dyn Clock,
         camera: CameraFrame<'_>,
         out: &mut S,
     ) -> CameraReport {
+        let now = clock.now();
         let mut em = Counted {
             sink: out,
             sent: 0,
             dropped: 0,
         };
         let running = self.note_running();
-        let decision = self.run_policy(now_us, &camera);
+        let decision = self.run_policy(now, clock, &camera);
         let starts_now = decision.is_some()
             && (self.command.is_some()
                 || (self.pending.is_some()
                     && !matches!(self.motion.status(), MotionStatus::Stepping { .. })));
         if starts_now && running {
             let dt = self
-                .last_tick_us
-                .map_or(0.0, |t| now_us.saturating_sub(t) as f32 * 1e-6);
-            self.last_tick_us = Some(now_us);
-            self.drive(now_us, dt, true);
-            let _ = self.sup.setpoints_now(now_us, &mut em);
+                .last_tick_at
+                .map_or(0.0, |t| (now - t).as_secs_f32());
+            self.last_tick_at = Some(now);
+            self.drive(now, dt, true);
+            let _ = self.sup.setpoints_now(now, &mut em);
         }
         if decision.is_some() {
             let mut c = self.counters;
@@ -698,7 +709,7 @@ impl<P: Policy> ControlLoop<P> {
 
     fn telemetry<S: FrameSink<CanFrame>>(
         &mut self,
-        now_us: u64,
+        now: Instant,
         step_finished: bool,
         em: &mut Counted<'_, S>,
     ) {
@@ -709,8 +720,8 @@ impl<P: Policy> ControlLoop<P> {
                 Err(_) => c.telemetry_dropped = c.telemetry_dropped.saturating_add(1),
             }
         }
-        if now_us >= self.next_status_us {
-            self.next_status_us = now_us.saturating_add(self.cfg.status_period_us);
+        if now >= self.next_status_at {
+            self.next_status_at = now + Duration::from_micros(self.cfg.status_period_us);
             em.push_fw(&self.status_message(), &mut c);
             let overruns = c.overruns.min(u16::MAX as u32) as u16;
             em.push_fw(
@@ -746,8 +757,8 @@ impl<P: Policy> ControlLoop<P> {
     /// The SIGTERM path: disarms and writes `Set_Input_Vel(0, 0)` then
     /// `Set_Axis_State(IDLE)` for every wheel into `out` (6 frames). Returns the number
     /// written.
-    pub fn shutdown<S: FrameSink<CanFrame>>(&mut self, now_us: u64, out: &mut S) -> usize {
-        self.sup.disarm(now_us);
+    pub fn shutdown<S: FrameSink<CanFrame>>(&mut self, now: Instant, out: &mut S) -> usize {
+        self.sup.disarm(now);
         self.motion.reset();
         self.pending = None;
         self.command = None;

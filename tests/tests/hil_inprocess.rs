@@ -34,8 +34,7 @@ struct Rig<'m> {
 
 fn rig<'m>(cfg: &Config, blob: &'m [u8]) -> Rig<'m> {
     let (info, _) = verify(blob, Path::new("placeholder"), cfg.frames.width, cfg.frames.height).expect("verify");
-    let mut policy = ModelPolicy::new(blob).expect("policy");
-    policy.set_measure_time(false);
+    let policy = ModelPolicy::new(blob).expect("policy");
     let r = in_process(cfg, policy, Some(info)).expect("rig");
     let inj = InProcessInjector::new(r.firmware.bus.clone(), r.foreign_bus);
     let sim = sim_for(cfg, r.sim_bus).expect("sim");
@@ -216,8 +215,7 @@ fn bundled_student_decides_every_step_of_every_episode() {
     let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../models/student.odm");
     let blob = std::fs::read(&path).expect("bundled student models/student.odm");
     let (info, _) = verify(&blob, &path, cfg.frames.width, cfg.frames.height).expect("student verifies");
-    let mut policy = ModelPolicy::new(&blob).expect("policy");
-    policy.set_measure_time(false);
+    let policy = ModelPolicy::new(&blob).expect("policy");
     let r = in_process(&cfg, policy, Some(info)).expect("rig");
     let (mut fw, mut cam) = (r.firmware, r.camera);
     let mut sim = sim_for(&cfg, r.sim_bus).expect("sim");

@@ -25,3 +25,4 @@ pub mod cansimple;
 pub mod odrive_endpoints;
 pub mod protocol;
 pub mod supervisor;
+pub mod time;

@@ -87,6 +87,7 @@ use crate::cansimple::{
 };
 use crate::protocol::firmware::{self, FaultCode, FaultKind, FwMessage, FwState, TimeSync};
 use crate::protocol::{self, BusMessage, Rejection};
+use crate::time::Instant;
 use stop_retry::StopRetry;
 use watchdog_setup::SetupParams;
 
@@ -384,19 +385,19 @@ pub struct EventCounters {
 /// What the supervisor knows about one node.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct NodeHealth {
-    /// Time of the last heartbeat, µs.
-    pub last_heartbeat_us: Option<u64>,
+    /// When the last heartbeat arrived.
+    pub last_heartbeat_at: Option<Instant>,
     /// The last heartbeat.
     pub last_heartbeat: Option<Heartbeat>,
     /// The last encoder estimate (pos rev, vel rev/s) and its time.
-    pub last_encoder: Option<(f32, f32, u64)>,
+    pub last_encoder: Option<(f32, f32, Instant)>,
     /// The firmware/hardware version it reported last.
     pub version: Option<Version>,
 }
 
 impl NodeHealth {
-    fn last_idle_heartbeat_us(&self) -> Option<u64> {
-        match (self.last_heartbeat_us, self.last_heartbeat) {
+    fn last_idle_heartbeat_at(&self) -> Option<Instant> {
+        match (self.last_heartbeat_at, self.last_heartbeat) {
             (Some(t), Some(hb)) if hb.state() == AxisState::IDLE => Some(t),
             _ => None,
         }
@@ -557,11 +558,11 @@ enum Pending {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 struct Arming {
     /// `arm()` time; the arming timeout counts from here.
-    started_at: Option<u64>,
+    started_at: Option<Instant>,
     /// Step 1, per wheel.
     setup: [WatchdogSetup; WHEELS],
     /// Step 2: when the closed-loop sequence went out.
-    enable_sent_at: Option<u64>,
+    enable_sent_at: Option<Instant>,
 }
 
 /// The supervisor. Build with [`Supervisor::new`]; see the module docs.
@@ -570,13 +571,13 @@ pub struct Supervisor {
     cfg: SupervisorConfig,
     nodes: [NodeId; WHEELS],
     state: State,
-    now: u64,
+    now: Instant,
     arming: Arming,
     pending: Pending,
     stop: [StopRetry; WHEELS],
     health: [NodeHealth; WHEELS],
     setpoint: [f32; WHEELS],
-    setpoint_at: Option<u64>,
+    setpoint_at: Option<Instant>,
     deadman_active: bool,
     watchdog_verified: bool,
     rx: RxCounters,
@@ -622,7 +623,7 @@ impl Supervisor {
             cfg,
             nodes,
             state: State::Disarmed,
-            now: 0,
+            now: Instant::ZERO,
             arming: Arming {
                 started_at: None,
                 setup: [WatchdogSetup::skipped(); WHEELS],
@@ -686,7 +687,7 @@ impl Supervisor {
         }
     }
 
-    fn clock(&mut self, now: u64) -> u64 {
+    fn clock(&mut self, now: Instant) -> Instant {
         if now < self.now {
             self.ev.time_backwards = self.ev.time_backwards.saturating_add(1);
         } else {
@@ -723,7 +724,7 @@ impl Supervisor {
 
     /// Requests arming: Disarmed → Arming (the sequence goes out from the next tick).
     /// A no-op in Arming/Running; refused while latched.
-    pub fn arm(&mut self, now: u64) -> Result<(), CommandError> {
+    pub fn arm(&mut self, now: Instant) -> Result<(), CommandError> {
         let now = self.clock(now);
         match self.state {
             State::Disarmed => {
@@ -750,7 +751,7 @@ impl Supervisor {
 
     /// Arming/Running → Disarmed with a stop burst on the next tick. A no-op when
     /// Disarmed; a latched state stays latched (use `clear`).
-    pub fn disarm(&mut self, now: u64) {
+    pub fn disarm(&mut self, now: Instant) {
         self.clock(now);
         if matches!(self.state, State::Arming | State::Running) {
             self.state = State::Disarmed;
@@ -761,13 +762,13 @@ impl Supervisor {
     }
 
     /// Latches EStop (from any state).
-    pub fn estop(&mut self, now: u64, source: EStopSource) {
+    pub fn estop(&mut self, now: Instant, source: EStopSource) {
         self.clock(now);
         self.latch(State::EStop(source));
     }
 
     /// Leaves a latched Fault/EStop for Disarmed; `arm` is needed to drive again.
-    pub fn clear(&mut self, now: u64) -> Result<(), CommandError> {
+    pub fn clear(&mut self, now: Instant) -> Result<(), CommandError> {
         self.clock(now);
         if self.state.is_latched() {
             self.state = State::Disarmed;
@@ -781,7 +782,7 @@ impl Supervisor {
 
     /// Reports a transmit failure or bus-off from the CAN driver: latches
     /// Fault(Comms) (an e-stop stays an e-stop) and retries the stop burst.
-    pub fn on_comms_error(&mut self, now: u64, err: CommsError) {
+    pub fn on_comms_error(&mut self, now: Instant, err: CommsError) {
         self.clock(now);
         self.ev.tx_errors = self.ev.tx_errors.saturating_add(1);
         self.latch(State::Fault(Fault::Comms(err)));
@@ -789,7 +790,7 @@ impl Supervisor {
 
     /// Reports a lockstep clock problem (the caller owns the clock): latches
     /// Fault(Clock) and sends the stop burst on the next tick.
-    pub fn on_clock_fault(&mut self, now: u64, fault: ClockFault) {
+    pub fn on_clock_fault(&mut self, now: Instant, fault: ClockFault) {
         self.clock(now);
         self.latch(State::Fault(Fault::Clock(fault)));
     }
@@ -799,7 +800,7 @@ impl Supervisor {
     /// the current setpoint (zero goes out on the next tick).
     pub fn set_wheel_setpoints(
         &mut self,
-        now: u64,
+        now: Instant,
         rev_s: [f32; WHEELS],
     ) -> Result<(), SetpointError> {
         let now = self.clock(now);
@@ -827,7 +828,7 @@ impl Supervisor {
     }
 
     /// Feeds one received frame (any frame on the bus).
-    pub fn on_frame<F: Frame>(&mut self, now: u64, frame: &F) -> Inbound {
+    pub fn on_frame<F: Frame>(&mut self, now: Instant, frame: &F) -> Inbound {
         let now = self.clock(now);
         let msg = match protocol::decode_bus(frame) {
             Ok(m) => m,
@@ -932,8 +933,8 @@ impl Supervisor {
         }
     }
 
-    fn on_heartbeat(&mut self, now: u64, wheel: usize, hb: Heartbeat) {
-        self.health[wheel].last_heartbeat_us = Some(now);
+    fn on_heartbeat(&mut self, now: Instant, wheel: usize, hb: Heartbeat) {
+        self.health[wheel].last_heartbeat_at = Some(now);
         self.health[wheel].last_heartbeat = Some(hb);
         let node = self.nodes[wheel].get();
         match self.state {
@@ -974,7 +975,7 @@ impl Supervisor {
         };
         let mut mask = 0u8;
         for (i, h) in self.health.iter().enumerate() {
-            let ok = matches!((h.last_heartbeat_us, h.last_heartbeat),
+            let ok = matches!((h.last_heartbeat_at, h.last_heartbeat),
                 (Some(t), Some(hb)) if t > sent && hb.is_closed_loop_ok());
             if !ok {
                 mask |= 1 << i;
@@ -991,7 +992,7 @@ impl Supervisor {
         out.send(node, &Message::SetAxisState(AxisState::IDLE));
     }
 
-    fn stop_burst<F: Frame, S: FrameSink<F>>(&mut self, now: u64, out: &mut Emitter<'_, F, S>) {
+    fn stop_burst<F: Frame, S: FrameSink<F>>(&mut self, now: Instant, out: &mut Emitter<'_, F, S>) {
         let before = out.dropped;
         if matches!(self.state, State::EStop(_)) {
             for n in self.nodes {
@@ -1004,7 +1005,7 @@ impl Supervisor {
         for n in self.nodes {
             out.send(n, &Message::SetAxisState(AxisState::IDLE));
         }
-        let first = self.cfg.stop_retry_first_us();
+        let first = self.cfg.stop_retry_first();
         for r in self.stop.iter_mut() {
             r.requested(now, first);
         }
@@ -1016,19 +1017,19 @@ impl Supervisor {
     }
 
     /// Repeats the stop to each node that has not reported IDLE since (see [`stop_retry`]).
-    fn stop_repeats<F: Frame, S: FrameSink<F>>(&mut self, now: u64, out: &mut Emitter<'_, F, S>) {
+    fn stop_repeats<F: Frame, S: FrameSink<F>>(&mut self, now: Instant, out: &mut Emitter<'_, F, S>) {
         for wheel in 0..WHEELS {
-            if self.stop[wheel].due(now, self.health[wheel].last_idle_heartbeat_us()) {
+            if self.stop[wheel].due(now, self.health[wheel].last_idle_heartbeat_at()) {
                 self.stop_frames(self.nodes[wheel], out);
-                self.stop[wheel].repeated(now, self.cfg.stop_retry_max_us);
+                self.stop[wheel].repeated(now, self.cfg.stop_retry_max());
                 self.ev.stop_repeats = self.ev.stop_repeats.saturating_add(1);
             }
         }
     }
 
-    fn arming_tick<F: Frame, S: FrameSink<F>>(&mut self, now: u64, em: &mut Emitter<'_, F, S>) {
+    fn arming_tick<F: Frame, S: FrameSink<F>>(&mut self, now: Instant, em: &mut Emitter<'_, F, S>) {
         let started = *self.arming.started_at.get_or_insert(now);
-        if now.saturating_sub(started) > self.cfg.arming_timeout_us {
+        if now - started > self.cfg.arming_timeout() {
             let waiting = self
                 .arming
                 .setup
@@ -1098,7 +1099,7 @@ impl Supervisor {
     /// into `out` (at most [`MAX_FRAMES_PER_TICK`]). Returns the number emitted.
     pub fn tick<F: Frame, S: FrameSink<F>>(
         &mut self,
-        now: u64,
+        now: Instant,
         out: &mut S,
     ) -> Result<usize, TickError> {
         let now = self.clock(now);
@@ -1130,13 +1131,13 @@ impl Supervisor {
     /// Running: latches Fault(HeartbeatLost) and starts the stop burst if a node went
     /// silent, else writes every wheel's `Set_Input_Vel` (zero once the setpoint
     /// deadman expired).
-    fn running_tick<F: Frame, S: FrameSink<F>>(&mut self, now: u64, em: &mut Emitter<'_, F, S>) {
-        let loss = self.cfg.heartbeat_loss_us();
+    fn running_tick<F: Frame, S: FrameSink<F>>(&mut self, now: Instant, em: &mut Emitter<'_, F, S>) {
+        let loss = self.cfg.heartbeat_loss();
         let mut lost = None;
         for (i, h) in self.health.iter().enumerate() {
-            let silent = now.saturating_sub(h.last_heartbeat_us.unwrap_or(0));
+            let silent = now - h.last_heartbeat_at.unwrap_or(Instant::ZERO);
             if silent > loss {
-                lost = Some((self.nodes[i].get(), silent));
+                lost = Some((self.nodes[i].get(), silent.total_micros()));
                 break;
             }
         }
@@ -1146,7 +1147,7 @@ impl Supervisor {
         } else {
             let fresh = self
                 .setpoint_at
-                .is_some_and(|t| now.saturating_sub(t) <= self.cfg.deadman_timeout_us);
+                .is_some_and(|t| now - t <= self.cfg.deadman_timeout());
             if !fresh && !self.deadman_active {
                 self.deadman_active = true;
                 self.ev.setpoint_deadman_trips =
@@ -1172,7 +1173,7 @@ impl Supervisor {
     /// instead); in any other state nothing is written. Returns the frames written.
     pub fn setpoints_now<F: Frame, S: FrameSink<F>>(
         &mut self,
-        now: u64,
+        now: Instant,
         out: &mut S,
     ) -> Result<usize, TickError> {
         let now = self.clock(now);

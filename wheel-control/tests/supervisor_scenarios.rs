@@ -11,6 +11,7 @@ use omnidrive_wheel_control::cansimple::{
 use omnidrive_wheel_control::odrive_endpoints::{EndpointIds, EndpointTable, ODRIVE_S1_0_6_11, TableSource, Triple};
 use omnidrive_wheel_control::protocol::firmware::{self, FaultKind, FwMessage, FwState};
 use omnidrive_wheel_control::protocol::{CanFrame, Rejection};
+use omnidrive_wheel_control::time::Instant;
 use omnidrive_wheel_control::supervisor::{
     Awaiting, ClockFault, CommandError, ConfigError, EStopSource, Fault, FrameBuf, Inbound,
     MAX_FRAMES_PER_TICK, SetpointError, SetupDone, SetupProblem, State, Supervisor,
@@ -18,6 +19,12 @@ use omnidrive_wheel_control::supervisor::{
 };
 
 const TICK_US: u64 = 10_000; // 100 Hz control tick
+
+/// The scenarios keep virtual time as µs (the virtual ODrives' unit); the supervisor takes
+/// an [`Instant`].
+fn at(us: u64) -> Instant {
+    Instant::from_micros(us)
+}
 const HB_US: u64 = 100_000; // ODrive heartbeat period
 const NODES: [u8; 3] = [3, 4, 5];
 
@@ -62,14 +69,14 @@ impl Rig {
         self.now += TICK_US;
         self.step_nodes_only();
         let mut buf: TickBuf<CanFrame> = FrameBuf::new();
-        self.sup.tick(self.now, &mut buf).unwrap();
+        self.sup.tick(at(self.now), &mut buf).unwrap();
         let mut answers = Vec::new();
         for f in buf.iter() {
             self.sent.push((self.now, *f));
             self.axes.receive(self.now, f, &mut |a| answers.push(a));
         }
         for a in answers {
-            self.sup.on_frame(self.now, &a);
+            self.sup.on_frame(at(self.now), &a);
         }
     }
 
@@ -79,7 +86,7 @@ impl Rig {
         let mut from_nodes = Vec::new();
         self.axes.advance(self.now, &mut |f| from_nodes.push(f));
         for f in from_nodes {
-            self.sup.on_frame(self.now, &f);
+            self.sup.on_frame(at(self.now), &f);
         }
     }
 
@@ -91,7 +98,7 @@ impl Rig {
     }
 
     fn arm_and_run(&mut self) {
-        self.sup.arm(self.now).unwrap();
+        self.sup.arm(at(self.now)).unwrap();
         let t0 = self.now;
         while self.sup.state() != State::Running {
             self.step();
@@ -125,7 +132,7 @@ fn nothing_is_sent_before_arm() {
     let mut rig = Rig::new();
     for k in 0..200 {
         // The control loop tries to command the wheels: refused, never sent.
-        let r = rig.sup.set_wheel_setpoints(rig.now, [1.0, -1.0, 0.5]);
+        let r = rig.sup.set_wheel_setpoints(at(rig.now), [1.0, -1.0, 0.5]);
         assert_eq!(r, Err(SetpointError::NotRunning(State::Disarmed)), "tick {k}");
         rig.step();
     }
@@ -139,7 +146,7 @@ fn arming_configures_and_verifies_the_odrive_watchdog_first() {
     let mut rig = Rig::new();
     rig.run_for(50_000);
     assert!((0..3).all(|i| rig.axes.axis(i).watchdog_us().is_none()), "factory ODrives: watchdog off");
-    rig.sup.arm(rig.now).unwrap();
+    rig.sup.arm(at(rig.now)).unwrap();
     let t_arm = rig.now;
     let ids = ODRIVE_S1_0_6_11.ids;
     rig.step();
@@ -200,7 +207,7 @@ fn arming_configures_and_verifies_the_odrive_watchdog_first() {
     // Setpoints go out every tick, to every node, with the given values.
     let t_run = rig.now;
     for _ in 0..20 {
-        rig.sup.set_wheel_setpoints(rig.now, [1.5, -2.0, 0.25]).unwrap();
+        rig.sup.set_wheel_setpoints(at(rig.now), [1.5, -2.0, 0.25]).unwrap();
         rig.step();
     }
     let frames = rig.decoded_since(t_run + 1);
@@ -223,7 +230,7 @@ fn a_stalled_firmware_is_stopped_by_the_odrive_watchdogs_it_configured() {
     let mut rig = Rig::new();
     rig.arm_and_run();
     for _ in 0..10 {
-        rig.sup.set_wheel_setpoints(rig.now, [2.0; 3]).unwrap();
+        rig.sup.set_wheel_setpoints(at(rig.now), [2.0; 3]).unwrap();
         rig.step();
     }
     assert_eq!(rig.axes.velocities(), [2.0; 3]);
@@ -258,7 +265,7 @@ fn unknown_firmware_no_answer_and_bad_readback_refuse_arming_naming_the_node() {
     // Wheel 1 runs a firmware without an endpoint table: refused at once.
     let old = Version { fw_revision: 9, ..omnidrive_virtual_odrive::odrive::DEFAULT_VERSION };
     let mut rig = Rig::with(cfg(), |p| if p.node.get() == 4 { OdriveParams { version: old, ..p } } else { p });
-    rig.sup.arm(0).unwrap();
+    rig.sup.arm(at(0)).unwrap();
     rig.run_for(3 * TICK_US);
     assert_eq!(rig.sup.state(), State::Fault(Fault::OdriveSetup { node: 4, problem: SetupProblem::UnknownFirmware(old) }));
     assert_eq!(rig.sup.state().fault_code().kind, FaultKind::OdriveUnknownFirmware);
@@ -270,7 +277,7 @@ fn unknown_firmware_no_answer_and_bad_readback_refuse_arming_naming_the_node() {
     // Wheel 2 does not answer parameter access: refused at the arming timeout.
     let mut rig = Rig::new();
     *rig.axes.faults_mut(2) = NodeFaults { no_parameter_access: true, ..NodeFaults::default() };
-    rig.sup.arm(0).unwrap();
+    rig.sup.arm(at(0)).unwrap();
     rig.run_for(cfg().arming_timeout_us + 2 * TICK_US);
     assert_eq!(rig.sup.state(), State::Fault(Fault::OdriveSetup { node: 5, problem: SetupProblem::NoAnswer(Awaiting::Version) }));
     assert_eq!(rig.sup.state().fault_code().kind, FaultKind::OdriveNoAnswer);
@@ -285,7 +292,7 @@ fn unknown_firmware_no_answer_and_bad_readback_refuse_arming_naming_the_node() {
         ..ODRIVE_S1_0_6_11
     };
     let mut rig = Rig::with(cfg(), |p| if p.node.get() == 3 { OdriveParams { endpoints: Some(swapped), ..p } } else { p });
-    rig.sup.arm(0).unwrap();
+    rig.sup.arm(at(0)).unwrap();
     rig.run_for(200_000);
     assert!(
         matches!(rig.sup.state(), State::Fault(Fault::OdriveSetup { node: 3, problem: SetupProblem::Readback { wrote, .. } }) if wrote == 0.2f32.to_bits()),
@@ -329,7 +336,7 @@ fn deadman_zeroes_within_one_tick() {
     rig.arm_and_run();
     let mut t_last = 0;
     for _ in 0..10 {
-        rig.sup.set_wheel_setpoints(rig.now, [2.0, 2.0, 2.0]).unwrap();
+        rig.sup.set_wheel_setpoints(at(rig.now), [2.0, 2.0, 2.0]).unwrap();
         t_last = rig.now;
         rig.step();
     }
@@ -354,7 +361,7 @@ fn deadman_zeroes_within_one_tick() {
     assert!(rig.sup.deadman_active());
     assert_eq!(rig.sup.event_counters().setpoint_deadman_trips, 1);
     // A fresh setpoint resumes motion on the next tick.
-    rig.sup.set_wheel_setpoints(rig.now, [1.0, 1.0, 1.0]).unwrap();
+    rig.sup.set_wheel_setpoints(at(rig.now), [1.0, 1.0, 1.0]).unwrap();
     rig.step();
     assert_eq!(rig.setpoints(), [1.0; 3]);
 }
@@ -370,7 +377,7 @@ fn one_silent_node_stops_all_three_within_three_heartbeat_periods() {
     let t_silent = rig.now;
     for _ in 0..100 {
         // The control loop keeps commanding; refused once the fault latched.
-        let _ = rig.sup.set_wheel_setpoints(rig.now, [3.0, 3.0, 3.0]);
+        let _ = rig.sup.set_wheel_setpoints(at(rig.now), [3.0, 3.0, 3.0]);
         rig.step();
     }
     let after = rig.decoded_since(t_silent + 1);
@@ -410,10 +417,10 @@ fn one_silent_node_stops_all_three_within_three_heartbeat_periods() {
 fn estop_stays_latched_until_cleared_and_rearmed() {
     let mut rig = Rig::new();
     rig.arm_and_run();
-    rig.sup.set_wheel_setpoints(rig.now, [1.0, 1.0, 1.0]).unwrap();
+    rig.sup.set_wheel_setpoints(at(rig.now), [1.0, 1.0, 1.0]).unwrap();
     rig.step();
     let host_estop: CanFrame = firmware::encode(&FwMessage::Estop).unwrap();
-    let r = rig.sup.on_frame(rig.now, &host_estop);
+    let r = rig.sup.on_frame(at(rig.now), &host_estop);
     assert_eq!(r, Inbound::Handled { cmd: FwMessage::Estop, result: Ok(()) });
     let t_e = rig.now;
     rig.step();
@@ -426,8 +433,8 @@ fn estop_stays_latched_until_cleared_and_rearmed() {
     assert_eq!(rig.sup.state(), State::EStop(EStopSource::Host));
     // Arm is refused, setpoints are refused, for a long time.
     for _ in 0..300 {
-        assert_eq!(rig.sup.arm(rig.now), Err(CommandError::Latched(State::EStop(EStopSource::Host))));
-        assert!(rig.sup.set_wheel_setpoints(rig.now, [1.0; 3]).is_err());
+        assert_eq!(rig.sup.arm(at(rig.now)), Err(CommandError::Latched(State::EStop(EStopSource::Host))));
+        assert!(rig.sup.set_wheel_setpoints(at(rig.now), [1.0; 3]).is_err());
         rig.step();
     }
     assert_eq!(rig.sup.state(), State::EStop(EStopSource::Host));
@@ -439,14 +446,14 @@ fn estop_stays_latched_until_cleared_and_rearmed() {
     // Clear (host frame) → Disarmed, still nothing moves; then re-arm works
     // (its Clear_Errors clears the axes' ESTOP_REQUESTED and watchdog errors).
     let clear: CanFrame = firmware::encode(&FwMessage::ClearFault).unwrap();
-    assert_eq!(rig.sup.on_frame(rig.now, &clear), Inbound::Handled { cmd: FwMessage::ClearFault, result: Ok(()) });
+    assert_eq!(rig.sup.on_frame(at(rig.now), &clear), Inbound::Handled { cmd: FwMessage::ClearFault, result: Ok(()) });
     assert_eq!(rig.sup.state(), State::Disarmed);
     assert!((0..3).all(|i| rig.axes.axis(i).error & AXIS_ERROR_ESTOP_REQUESTED != 0));
     let t_c = rig.now;
     rig.run_for(500_000);
     assert!(rig.decoded_since(t_c + 1).is_empty(), "clear alone must not command anything");
     let arm: CanFrame = firmware::encode(&FwMessage::Arm).unwrap();
-    assert_eq!(rig.sup.on_frame(rig.now, &arm), Inbound::Handled { cmd: FwMessage::Arm, result: Ok(()) });
+    assert_eq!(rig.sup.on_frame(at(rig.now), &arm), Inbound::Handled { cmd: FwMessage::Arm, result: Ok(()) });
     while rig.sup.state() == State::Arming {
         rig.step();
     }
@@ -459,10 +466,10 @@ fn every_padded_or_remote_estop_latches() {
     for text in ["100#", "100#00", "100#0000000000000000", "100#R", "100#R8", "062#00", "062#0000000000000000", "062#R"] {
         let mut rig = Rig::new();
         rig.arm_and_run();
-        rig.sup.set_wheel_setpoints(rig.now, [1.0; 3]).unwrap();
+        rig.sup.set_wheel_setpoints(at(rig.now), [1.0; 3]).unwrap();
         rig.step();
         let f = CanFrame::parse_candump(text).unwrap();
-        rig.sup.on_frame(rig.now, &f);
+        rig.sup.on_frame(at(rig.now), &f);
         let want = if text.starts_with("100") { EStopSource::Host } else { EStopSource::Bus { node: 3 } };
         assert_eq!(rig.sup.state(), State::EStop(want), "{text}");
         rig.step();
@@ -477,11 +484,11 @@ fn bus_estop_from_anyone_and_axis_estop_bit_latch() {
     let mut rig = Rig::new();
     rig.arm_and_run();
     let e: CanFrame = cansimple::encode(NodeId::new(6).unwrap(), &Message::Estop).unwrap();
-    assert_eq!(rig.sup.on_frame(rig.now, &e), Inbound::BusEstop { node: 6 });
+    assert_eq!(rig.sup.on_frame(at(rig.now), &e), Inbound::BusEstop { node: 6 });
     assert_eq!(rig.sup.state(), State::EStop(EStopSource::Bus { node: 6 }));
     // Even when disarmed.
     let mut rig = Rig::new();
-    rig.sup.on_frame(0, &e);
+    rig.sup.on_frame(at(0), &e);
     assert_eq!(rig.sup.state(), State::EStop(EStopSource::Bus { node: 6 }));
     // ESTOP_REQUESTED axis error in a heartbeat while running.
     let mut rig = Rig::new();
@@ -498,7 +505,7 @@ fn axis_error_stops_all_and_latches() {
     let mut rig = Rig::new();
     rig.arm_and_run();
     for _ in 0..5 {
-        rig.sup.set_wheel_setpoints(rig.now, [2.0, 2.0, 2.0]).unwrap();
+        rig.sup.set_wheel_setpoints(at(rig.now), [2.0, 2.0, 2.0]).unwrap();
         rig.step();
     }
     // A motor fault on wheel 0: error bit + IDLE.
@@ -506,14 +513,14 @@ fn axis_error_stops_all_and_latches() {
     let t = rig.now;
     let hb_at = rig.axes.last_heartbeat_us(0).unwrap() + HB_US;
     for _ in 0..30 {
-        let _ = rig.sup.set_wheel_setpoints(rig.now, [2.0, 2.0, 2.0]);
+        let _ = rig.sup.set_wheel_setpoints(at(rig.now), [2.0, 2.0, 2.0]);
         rig.step();
     }
     assert_eq!(rig.sup.state(), State::Fault(Fault::AxisError { node: 3, error: 0x40 }));
     let first_zero = rig.decoded_since(t + 1).into_iter().find(|x| is_zero_vel(&x.2)).unwrap().0;
     assert!(first_zero >= hb_at && first_zero <= hb_at + TICK_US, "stop at {first_zero}, heartbeat at {hb_at}");
     assert!((0..3).all(|i| rig.axes.axis(i).setpoint == 0.0 && rig.axes.axis(i).state == AxisState::IDLE));
-    assert_eq!(rig.sup.arm(rig.now), Err(CommandError::Latched(rig.sup.state())));
+    assert_eq!(rig.sup.arm(at(rig.now)), Err(CommandError::Latched(rig.sup.state())));
 }
 
 #[test]
@@ -523,7 +530,7 @@ fn arming_timeout_latches_fault() {
     let mut rig = Rig::with(c, |p| p);
     // Wheel 2 never answers.
     rig.axes.faults_mut(2).silent = true;
-    rig.sup.arm(rig.now).unwrap();
+    rig.sup.arm(at(rig.now)).unwrap();
     let t0 = rig.now;
     rig.run_for(1_200_000);
     assert_eq!(rig.sup.state(), State::Fault(Fault::ArmingTimeout { not_ready: 0b100 }));
@@ -543,12 +550,12 @@ fn arming_timeout_latches_fault() {
 fn a_slow_node_stops_at_once_and_the_next_arm_succeeds() {
     let mut rig = Rig::new();
     rig.arm_and_run();
-    rig.sup.set_wheel_setpoints(rig.now, [1.0; 3]).unwrap();
+    rig.sup.set_wheel_setpoints(at(rig.now), [1.0; 3]).unwrap();
     rig.step();
     // Node 4 now takes 0.5 s per Set_Axis_State other than IDLE and queues requests.
     *rig.axes.faults_mut(1) = NodeFaults { state_change_us: 500_000, ..NodeFaults::default() };
     let t = rig.now;
-    rig.sup.on_comms_error(rig.now, CommsError::BusOff);
+    rig.sup.on_comms_error(at(rig.now), CommsError::BusOff);
     rig.step();
     // IDLE is never slow on an ODrive: the burst alone stops it, in the next tick.
     assert!(!rig.axes.axis(1).closed_loop(), "the slow node reached IDLE");
@@ -558,8 +565,8 @@ fn a_slow_node_stops_at_once_and_the_next_arm_succeeds() {
     assert!(rig.axes.nodes[1].max_queued <= 1, "queued {}", rig.axes.nodes[1].max_queued);
     // Clear and arm at once: the slow CLOSED_LOOP request finishes well inside the
     // arming timeout.
-    rig.sup.clear(rig.now).unwrap();
-    rig.sup.arm(rig.now).unwrap();
+    rig.sup.clear(at(rig.now)).unwrap();
+    rig.sup.arm(at(rig.now)).unwrap();
     let t0 = rig.now;
     while rig.sup.state() == State::Arming {
         rig.step();
@@ -573,10 +580,10 @@ fn a_slow_node_stops_at_once_and_the_next_arm_succeeds() {
 fn clock_fault_latches_and_stops() {
     let mut rig = Rig::new();
     rig.arm_and_run();
-    rig.sup.set_wheel_setpoints(rig.now, [1.0; 3]).unwrap();
+    rig.sup.set_wheel_setpoints(at(rig.now), [1.0; 3]).unwrap();
     rig.step();
     let f = ClockFault::SyncLost { silent_us: 500_000 };
-    rig.sup.on_clock_fault(rig.now, f);
+    rig.sup.on_clock_fault(at(rig.now), f);
     assert_eq!(rig.sup.state(), State::Fault(Fault::Clock(f)));
     assert_eq!(rig.sup.state().fault_code().kind, FaultKind::SyncLost);
     rig.step();
@@ -601,7 +608,7 @@ fn garbage_frames_are_ignored_and_counted_by_reason() {
         (CanFrame::new(sid(0x064), &[7, 0, 0, 0, 0, 0, 0, 0]).unwrap(), Rejection::BadValue), // SDO opcode 7
     ];
     for (f, why) in &garbage {
-        assert_eq!(rig.sup.on_frame(rig.now, f), Inbound::Ignored(*why), "{f}");
+        assert_eq!(rig.sup.on_frame(at(rig.now), f), Inbound::Ignored(*why), "{f}");
     }
     let c = *rig.sup.rx_counters();
     assert_eq!(
@@ -612,7 +619,7 @@ fn garbage_frames_are_ignored_and_counted_by_reason() {
     assert_eq!(rig.sup.counters_message(0, 7).rx_ignored, 9);
     assert_eq!(rig.sup.counters_message(0, 7).deadman_trips, 7);
     // None of it disturbed the running supervisor.
-    rig.sup.set_wheel_setpoints(rig.now, [0.5; 3]).unwrap();
+    rig.sup.set_wheel_setpoints(at(rig.now), [0.5; 3]).unwrap();
     rig.step();
     assert_eq!(rig.sup.state(), State::Running);
     assert_eq!(rig.setpoints(), [0.5; 3]);
@@ -622,16 +629,16 @@ fn garbage_frames_are_ignored_and_counted_by_reason() {
 fn non_finite_and_too_fast_setpoints_are_rejected_and_zeroed() {
     let mut rig = Rig::new();
     rig.arm_and_run();
-    rig.sup.set_wheel_setpoints(rig.now, [1.0; 3]).unwrap();
+    rig.sup.set_wheel_setpoints(at(rig.now), [1.0; 3]).unwrap();
     rig.step();
-    assert_eq!(rig.sup.set_wheel_setpoints(rig.now, [1.0, f32::NAN, 1.0]), Err(SetpointError::NonFinite { wheel: 1 }));
+    assert_eq!(rig.sup.set_wheel_setpoints(at(rig.now), [1.0, f32::NAN, 1.0]), Err(SetpointError::NonFinite { wheel: 1 }));
     rig.step();
     assert_eq!(rig.setpoints(), [0.0; 3], "a rejected setpoint must stop the wheels");
     assert_eq!(
-        rig.sup.set_wheel_setpoints(rig.now, [0.0, 0.0, 25.0]),
+        rig.sup.set_wheel_setpoints(at(rig.now), [0.0, 0.0, 25.0]),
         Err(SetpointError::TooFast { wheel: 2, rev_s: 25.0 })
     );
-    rig.sup.set_wheel_setpoints(rig.now, [f32::INFINITY; 3]).unwrap_err();
+    rig.sup.set_wheel_setpoints(at(rig.now), [f32::INFINITY; 3]).unwrap_err();
     assert_eq!(rig.sup.event_counters().rejected_setpoints, 3);
     rig.step();
     assert_eq!(rig.setpoints(), [0.0; 3]);
@@ -641,14 +648,14 @@ fn non_finite_and_too_fast_setpoints_are_rejected_and_zeroed() {
 fn comms_error_latches_fault_and_small_sink_retries_stop() {
     let mut rig = Rig::new();
     rig.arm_and_run();
-    rig.sup.on_comms_error(rig.now, CommsError::BusOff);
+    rig.sup.on_comms_error(at(rig.now), CommsError::BusOff);
     assert_eq!(rig.sup.state(), State::Fault(Fault::Comms(CommsError::BusOff)));
     // A sink with room for only 2 frames: the burst does not fit, is reported,
     // and retried on the next tick with a proper buffer.
     let mut small: FrameBuf<CanFrame, 2> = FrameBuf::new();
-    assert_eq!(rig.sup.tick(rig.now + TICK_US, &mut small), Err(TickError::SinkFull { dropped: 4 }));
+    assert_eq!(rig.sup.tick(at(rig.now + TICK_US), &mut small), Err(TickError::SinkFull { dropped: 4 }));
     let mut buf: FrameBuf<CanFrame, MAX_FRAMES_PER_TICK> = FrameBuf::new();
-    assert_eq!(rig.sup.tick(rig.now + 2 * TICK_US, &mut buf), Ok(6));
+    assert_eq!(rig.sup.tick(at(rig.now + 2 * TICK_US), &mut buf), Ok(6));
     assert_eq!(rig.sup.event_counters().tx_dropped, 4);
 }
 
@@ -656,9 +663,9 @@ fn comms_error_latches_fault_and_small_sink_retries_stop() {
 fn disarm_stops_once_then_silence() {
     let mut rig = Rig::new();
     rig.arm_and_run();
-    rig.sup.set_wheel_setpoints(rig.now, [1.0; 3]).unwrap();
+    rig.sup.set_wheel_setpoints(at(rig.now), [1.0; 3]).unwrap();
     rig.step();
-    rig.sup.disarm(rig.now);
+    rig.sup.disarm(at(rig.now));
     let t = rig.now;
     rig.run_for(500_000);
     let after = rig.decoded_since(t + 1);
@@ -696,13 +703,13 @@ fn config_validation() {
 fn time_going_backwards_is_clamped_not_trusted() {
     let mut rig = Rig::new();
     rig.arm_and_run();
-    rig.sup.set_wheel_setpoints(rig.now, [1.0; 3]).unwrap();
+    rig.sup.set_wheel_setpoints(at(rig.now), [1.0; 3]).unwrap();
     let t = rig.now;
     let mut buf: TickBuf<CanFrame> = FrameBuf::new();
-    rig.sup.tick(t + 100_000, &mut buf).unwrap(); // deadman: zeros
+    rig.sup.tick(at(t + 100_000), &mut buf).unwrap(); // deadman: zeros
     buf.clear();
     // A clock that jumps back must not make the old setpoint fresh again.
-    rig.sup.tick(t + 10_000, &mut buf).unwrap();
+    rig.sup.tick(at(t + 10_000), &mut buf).unwrap();
     assert!(buf.iter().all(|f| is_zero_vel(&cansimple::decode(f).unwrap().1)));
     assert_eq!(rig.sup.event_counters().time_backwards, 1);
 }
@@ -714,7 +721,7 @@ fn heartbeats_of_a_watchdog_configured_idle_node_do_not_block_arming() {
     // and closes the loop.
     let mut rig = Rig::new();
     rig.arm_and_run();
-    rig.sup.disarm(rig.now);
+    rig.sup.disarm(at(rig.now));
     rig.run_for(1_000_000);
     assert!((0..3).all(|i| rig.axes.axis(i).error & AXIS_ERROR_WATCHDOG_TIMER_EXPIRED != 0));
     rig.arm_and_run();

@@ -193,11 +193,10 @@ pub fn run(mut cfg: Config, ov: &Overrides, stop: &AtomicBool) -> Result<RunStat
         path = %blob.path.display(), slot = ?blob.slot, crc32 = format_args!("{:08x}", blob.info.blob_crc32),
         arena_bytes = blob.arena_len * 4, "model verified"
     );
-    let mut policy = ModelPolicy::new(&blob.bytes).map_err(|error| ModelError::Load {
+    let policy = ModelPolicy::new(&blob.bytes).map_err(|error| ModelError::Load {
         path: blob.path.clone(),
         error,
     })?;
-    policy.set_measure_time(cfg.clock.mode == ClockMode::Monotonic);
     let control = ControlLoop::new(policy, cfg.control_config(Some(blob.info)))
         .map_err(StartError::Control)?;
     let frames = open_frames(&cfg)?;

@@ -13,6 +13,7 @@
 
 use std::time::Instant;
 
+use omnidrive_wheel_control::time::{self, Clock};
 use thiserror::Error;
 
 /// Time since start-up on the monotonic clock, µs.
@@ -37,6 +38,12 @@ impl MonotonicClock {
     /// µs since [`MonotonicClock::new`].
     pub fn now_us(&self) -> u64 {
         self.start.elapsed().as_micros() as u64
+    }
+}
+
+impl Clock for MonotonicClock {
+    fn now(&self) -> time::Instant {
+        time::Instant::from_micros(self.now_us())
     }
 }
 

@@ -15,12 +15,12 @@
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
-use std::time::Instant;
 
 use omnidrive_runtime::control::{CameraFrame, Decision, Policy, model_decision};
 use omnidrive_runtime::format::parse_preamble;
 use omnidrive_runtime::{Frame, LoadError, Model, RunError};
 use omnidrive_wheel_control::protocol::firmware::ModelInfo;
+use omnidrive_wheel_control::time::Clock;
 use thiserror::Error;
 
 /// Why a blob cannot be used.
@@ -218,7 +218,6 @@ pub fn install(
 pub struct ModelPolicy<'m> {
     model: Model<'m>,
     arena: Vec<f32>,
-    measure_time: bool,
 }
 
 impl<'m> ModelPolicy<'m> {
@@ -226,17 +225,7 @@ impl<'m> ModelPolicy<'m> {
     pub fn new(blob: &'m [u8]) -> Result<Self, LoadError> {
         let model = Model::load(blob)?;
         let arena = vec![0.0; model.required_arena_len()];
-        Ok(Self {
-            model,
-            arena,
-            measure_time: true,
-        })
-    }
-    /// Whether decisions report their wall-clock inference time. Off in lockstep: the
-    /// time would be the only non-deterministic byte on the bus (in `Fw_Status`), and
-    /// lockstep/replay runs must be repeatable bit for bit.
-    pub fn set_measure_time(&mut self, on: bool) {
-        self.measure_time = on;
+        Ok(Self { model, arena })
     }
     /// The model.
     pub fn model(&self) -> &Model<'m> {
@@ -250,12 +239,9 @@ impl<'m> ModelPolicy<'m> {
 
 impl Policy for ModelPolicy<'_> {
     type Error = RunError;
-    fn decide(&mut self, frame: &CameraFrame<'_>) -> Result<Decision, RunError> {
-        let t0 = Instant::now();
-        let mut d = model_decision(&self.model, &mut self.arena, frame)?;
-        if self.measure_time {
-            d.inference_us = t0.elapsed().as_micros().min(u32::MAX as u128) as u32;
-        }
-        Ok(d)
+    /// Timed on `clock`: the monotonic clock on the robot; in lockstep the tick's virtual
+    /// time, a stopped clock, so `inference_us` is 0 and runs replay bit for bit.
+    fn decide(&mut self, clock: &dyn Clock, frame: &CameraFrame<'_>) -> Result<Decision, RunError> {
+        model_decision(&self.model, &mut self.arena, clock, frame)
     }
 }

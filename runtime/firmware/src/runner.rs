@@ -32,6 +32,7 @@ use omnidrive_runtime::control::{
 use omnidrive_wheel_control::protocol::firmware::{self, FwMessage};
 use omnidrive_wheel_control::protocol::{CanFrame, ids};
 use omnidrive_wheel_control::supervisor::{ClockFault, Inbound, State, CommsError};
+use omnidrive_wheel_control::time::{self, Clock, Instant};
 
 use crate::clock::{LockstepClock, LockstepGuard, MonotonicClock, SyncRefused};
 use crate::config::ClockMode;
@@ -144,34 +145,37 @@ pub struct RunStats {
 
 /// See the module docs.
 #[derive(Debug)]
-pub struct Runner<T, F, P: Policy> {
+pub struct Runner<T, F, P: Policy, C: Clock = MonotonicClock> {
     /// The control loop (public so callers can inspect state and counters).
     pub control: ControlLoop<P>,
     transport: T,
     frames: F,
     mode: ClockMode,
-    period_us: u64,
-    mono: MonotonicClock,
+    period: time::Duration,
+    /// The wall clock: the loop's time on the monotonic clock; in lockstep only the
+    /// sync-timeout watch and the latency figures.
+    clock: C,
     lock: LockstepClock,
     guard: LockstepGuard,
     logged_state: State,
-    last_sync_at: Option<std::time::Instant>,
+    last_sync_at: Option<Instant>,
     sync_lost: bool,
-    next_tick_us: u64,
+    next_tick: Instant,
     cam: Vec<u8>,
     cam_meta: Option<FrameMeta>,
     cam_fresh: bool,
     last_sync_tick: Option<u16>,
     stats: RunStats,
     last_report: Option<TickReport>,
-    cam_taken_at: Option<std::time::Instant>,
+    cam_taken_at: Option<Instant>,
     latency: LatencyHistogram,
     inference: LatencyHistogram,
     decide_on_arrival: bool,
 }
 
 impl<T: Transport, F: FrameSource, P: Policy> Runner<T, F, P> {
-    /// A runner; `max_width × max_height` sizes the camera buffer.
+    /// A runner on the monotonic clock, which starts now; `max_width × max_height` sizes
+    /// the camera buffer.
     pub fn new(
         control: ControlLoop<P>,
         transport: T,
@@ -181,19 +185,37 @@ impl<T: Transport, F: FrameSource, P: Policy> Runner<T, F, P> {
         max_width: u16,
         max_height: u16,
     ) -> Self {
+        let size = (max_width, max_height);
+        Runner::with_clock(control, transport, frames, mode, period_us, size, MonotonicClock::new())
+    }
+}
+
+impl<T: Transport, F: FrameSource, P: Policy, C: Clock> Runner<T, F, P, C> {
+    /// A runner on `clock` as its wall clock (tests: a [`omnidrive_wheel_control::time::ManualClock`]);
+    /// `max_size` (width, height) sizes the camera buffer.
+    pub fn with_clock(
+        control: ControlLoop<P>,
+        transport: T,
+        frames: F,
+        mode: ClockMode,
+        period_us: u64,
+        max_size: (u16, u16),
+        clock: C,
+    ) -> Self {
+        let (max_width, max_height) = max_size;
         Self {
             control,
             transport,
             frames,
             mode,
-            period_us: period_us.max(1),
-            mono: MonotonicClock::new(),
+            period: time::Duration::from_micros(period_us.max(1)),
+            clock,
             lock: LockstepClock::default(),
             guard: LockstepGuard::default(),
             logged_state: State::Disarmed,
             last_sync_at: None,
             sync_lost: false,
-            next_tick_us: 0,
+            next_tick: Instant::ZERO,
             cam: vec![0; max_width as usize * max_height as usize * 3],
             cam_meta: None,
             cam_fresh: false,
@@ -255,23 +277,23 @@ impl<T: Transport, F: FrameSource, P: Policy> Runner<T, F, P> {
         &mut self.transport
     }
 
-    /// The loop's current time, µs.
-    pub fn now_us(&self) -> u64 {
+    /// The loop's current time: the wall clock's, or in lockstep the last sync's.
+    pub fn now(&self) -> Instant {
         match self.mode {
-            ClockMode::Monotonic => self.mono.now_us(),
-            ClockMode::Lockstep => self.lock.now_us(),
+            ClockMode::Monotonic => self.clock.now(),
+            ClockMode::Lockstep => Instant::from_micros(self.lock.now_us()),
         }
     }
 
-    fn poll_camera(&mut self, now_us: u64) {
-        match self.frames.poll(now_us) {
+    fn poll_camera(&mut self, now: Instant) {
+        match self.frames.poll(now.total_micros()) {
             Ok(Some(v)) => {
                 let n = v.rgb.len();
                 if n <= self.cam.len() {
                     self.cam[..n].copy_from_slice(v.rgb);
                     self.cam_meta = Some(v.meta);
                     self.cam_fresh = true;
-                    self.cam_taken_at = Some(std::time::Instant::now());
+                    self.cam_taken_at = Some(self.clock.now());
                     self.stats.camera_frames += 1;
                     // 1, 10, 100, … frames: an operator (and the V4L2 test) sees the
                     // camera deliver without a log line per frame
@@ -293,11 +315,11 @@ impl<T: Transport, F: FrameSource, P: Policy> Runner<T, F, P> {
         }
     }
 
-    fn handle_rx(&mut self, ev: RxEvent, now_us: u64) {
+    fn handle_rx(&mut self, ev: RxEvent, now: Instant) {
         match ev {
             RxEvent::Frame(f) => {
                 self.stats.rx_frames += 1;
-                match self.control.on_frame(now_us, &f) {
+                match self.control.on_frame(now, &f) {
                     Inbound::Version { wheel, version } => {
                         tracing::info!(wheel, %version, "ODrive answered Get_Version");
                     }
@@ -321,14 +343,14 @@ impl<T: Transport, F: FrameSource, P: Policy> Runner<T, F, P> {
                     } else {
                         CommsError::WriteFailed
                     };
-                    self.control.on_comms_error(now_us, err);
+                    self.control.on_comms_error(now, err);
                     tracing::error!(?e, "CAN bus error: comms fault latched");
                 }
             }
         }
     }
 
-    fn send_all(&mut self, now_us: u64, out: &OutFrames) {
+    fn send_all(&mut self, now: Instant, out: &OutFrames) {
         let mut failed = false;
         for f in out.iter() {
             match self.transport.send(f) {
@@ -343,12 +365,12 @@ impl<T: Transport, F: FrameSource, P: Policy> Runner<T, F, P> {
             }
         }
         if failed {
-            self.control.on_comms_error(now_us, CommsError::WriteFailed);
+            self.control.on_comms_error(now, CommsError::WriteFailed);
         }
     }
 
-    fn tick(&mut self, now_us: u64) -> TickReport {
-        let report = self.tick_inner(now_us);
+    fn tick(&mut self, now: Instant) -> TickReport {
+        let report = self.tick_inner(now);
         // Compared with the state logged last, not the one before this tick: e-stops and
         // host commands latch while frames are taken, between ticks.
         log_transition(self.logged_state, report.state, self.control.supervisor());
@@ -356,7 +378,7 @@ impl<T: Transport, F: FrameSource, P: Policy> Runner<T, F, P> {
         report
     }
 
-    fn tick_inner(&mut self, now_us: u64) -> TickReport {
+    fn tick_inner(&mut self, now: Instant) -> TickReport {
         let camera = match (self.cam_fresh, self.cam_meta) {
             (true, Some(m)) => Some(camera_view(&self.cam, m)),
             _ => None,
@@ -364,17 +386,19 @@ impl<T: Transport, F: FrameSource, P: Policy> Runner<T, F, P> {
         let had_camera = camera.is_some();
         self.cam_fresh = false;
         let mut out = OutFrames::new();
-        let report = self.control.tick(
-            now_us,
-            TickInput {
-                frames: &[],
-                camera,
-            },
-            &mut out,
-        );
-        self.send_all(now_us, &out);
+        let input = TickInput {
+            frames: &[],
+            camera,
+        };
+        // Lockstep ticks on its virtual time, a stopped clock: the policy's time is 0 µs
+        // and a replay repeats bit for bit.
+        let report = match self.mode {
+            ClockMode::Monotonic => self.control.tick(&self.clock, input, &mut out),
+            ClockMode::Lockstep => self.control.tick(&now, input, &mut out),
+        };
+        self.send_all(now, &out);
         if had_camera && let Some(t) = self.cam_taken_at.take() {
-            self.latency.record(t.elapsed().as_micros() as u64);
+            self.latency.record((self.clock.now() - t).total_micros());
         }
         if let Some(d) = report.decision {
             self.inference.record(u64::from(d.inference_us));
@@ -384,22 +408,22 @@ impl<T: Transport, F: FrameSource, P: Policy> Runner<T, F, P> {
         report
     }
 
-    fn recv_once(&mut self, wait: Duration, now_us: u64) -> Option<RxEvent> {
+    fn recv_once(&mut self, wait: Duration, now: Instant) -> Option<RxEvent> {
         match self.transport.recv(wait) {
             Ok(ev) => ev,
             Err(e) => {
-                self.rx_failed(&e, now_us, wait);
+                self.rx_failed(&e, now, wait);
                 None
             }
         }
     }
 
-    fn rx_failed(&mut self, e: &crate::transport::TransportError, now_us: u64, pause: Duration) {
+    fn rx_failed(&mut self, e: &crate::transport::TransportError, now: Instant, pause: Duration) {
         self.stats.rx_errors += 1;
         if self.stats.rx_errors.is_power_of_two() {
             tracing::error!(error = %e, count = self.stats.rx_errors, "CAN receive failed");
         }
-        self.control.on_comms_error(now_us, CommsError::ReadFailed);
+        self.control.on_comms_error(now, CommsError::ReadFailed);
         // Do not spin on a dead interface.
         std::thread::sleep(pause);
     }
@@ -413,10 +437,7 @@ impl<T: Transport, F: FrameSource, P: Policy> Runner<T, F, P> {
             _ => None,
         };
         let Some(fds) = fds else {
-            let now = self.mono.now_us();
-            if let Some(ev) = self.recv_once(wait, now) {
-                self.handle_rx(ev, self.mono.now_us());
-            }
+            self.recv_and_handle(wait);
             return;
         };
         match crate::readiness::wait_readable(fds, wait) {
@@ -430,19 +451,26 @@ impl<T: Transport, F: FrameSource, P: Policy> Runner<T, F, P> {
                 if self.stats.wait_errors.is_power_of_two() {
                     tracing::warn!(error = %e, count = self.stats.wait_errors, "ppoll failed: timed CAN receive instead");
                 }
-                let now = self.mono.now_us();
-                if let Some(ev) = self.recv_once(wait, now) {
-                    self.handle_rx(ev, self.mono.now_us());
-                }
+                self.recv_and_handle(wait);
             }
+        }
+    }
+
+    /// A timed CAN receive; the event is handled at the time it arrived.
+    fn recv_and_handle(&mut self, wait: Duration) {
+        let now = self.clock.now();
+        if let Some(ev) = self.recv_once(wait, now) {
+            let arrived = self.clock.now();
+            self.handle_rx(ev, arrived);
         }
     }
 
     /// Takes the queued CAN events without blocking (a bounded number, so a flooded bus
     /// cannot starve the tick).
     fn drain_bus(&mut self, error_pause: Duration) {
+        // One wake-up, one time: the events were all queued when it began.
+        let now = self.clock.now();
         for _ in 0..MAX_EVENTS_PER_WAKE {
-            let now = self.mono.now_us();
             match self.transport.recv(Duration::ZERO) {
                 Ok(Some(ev)) => self.handle_rx(ev, now),
                 Ok(None) => return,
@@ -456,14 +484,14 @@ impl<T: Transport, F: FrameSource, P: Policy> Runner<T, F, P> {
 
     /// Monotonic: decides on the frame just taken, writes what the decision changed
     /// (the three `Set_Input_Vel`, `Fw_Action_Probs`) and records its latency.
-    fn decide_now(&mut self, now_us: u64) {
+    fn decide_now(&mut self, now: Instant) {
         let Some(m) = self.cam_meta else { return };
         self.cam_fresh = false;
         let mut out = OutFrames::new();
-        let r = self.control.on_camera(now_us, camera_view(&self.cam, m), &mut out);
-        self.send_all(now_us, &out);
+        let r = self.control.on_camera(&self.clock, camera_view(&self.cam, m), &mut out);
+        self.send_all(now, &out);
         if let Some(t) = self.cam_taken_at.take() {
-            self.latency.record(t.elapsed().as_micros() as u64);
+            self.latency.record((self.clock.now() - t).total_micros());
         }
         if let Some(d) = r.decision {
             self.stats.decided_on_arrival += 1;
@@ -484,43 +512,45 @@ impl<T: Transport, F: FrameSource, P: Policy> Runner<T, F, P> {
     }
 
     fn step_monotonic(&mut self, stop: &AtomicBool) -> Option<TickReport> {
-        let deadline = self.next_tick_us;
-        loop {
+        let deadline = self.next_tick;
+        // The clock is read once per iteration; an iteration that decided on a frame
+        // (which takes an inference) goes round again for a fresh time.
+        let now = loop {
             if stop.load(Ordering::Relaxed) {
                 return None;
             }
-            let now = self.mono.now_us();
+            let now = self.clock.now();
             self.poll_camera(now);
             if self.cam_fresh && self.decide_on_arrival {
                 self.decide_now(now);
+                continue;
             }
             if now >= deadline {
-                break;
+                break now;
             }
-            let wait = Duration::from_micros(deadline - now).min(MAX_WAIT);
+            let wait = Duration::from_micros((deadline - now).total_micros()).min(MAX_WAIT);
             self.wait_monotonic(wait);
-        }
-        let now = self.mono.now_us();
+        };
         if self.stats.ticks == 0 {
             // The schedule starts at the first tick, not when the runner was built (start-up
             // between the two is not a missed deadline).
-            self.next_tick_us = now + self.period_us;
-        } else if now > deadline.saturating_add(self.period_us) {
+            self.next_tick = now + self.period;
+        } else if now > deadline + self.period {
             self.stats.overruns += 1;
             self.control.note_overrun();
-            self.next_tick_us = now + self.period_us;
+            self.next_tick = now + self.period;
         } else {
-            self.next_tick_us = deadline + self.period_us;
+            self.next_tick = deadline + self.period;
         }
         Some(self.tick(now))
     }
 
     /// The lockstep loop's time: the last sync's, or, once the sync source is lost, the
     /// last sync's plus the wall-clock time since.
-    fn lockstep_now(&self) -> u64 {
-        let base = self.lock.now_us();
+    fn lockstep_now(&self) -> Instant {
+        let base = Instant::from_micros(self.lock.now_us());
         match (self.sync_lost, self.last_sync_at) {
-            (true, Some(at)) => base + at.elapsed().as_micros() as u64,
+            (true, Some(at)) => base + (self.clock.now() - at),
             _ => base,
         }
     }
@@ -545,14 +575,15 @@ impl<T: Transport, F: FrameSource, P: Policy> Runner<T, F, P> {
                 && let Ok(FwMessage::TimeSync(t)) = firmware::decode::<CanFrame>(&f)
             {
                 match self.lock.sync(t.time_us, &self.guard) {
-                    Ok(now) => {
+                    Ok(now_us) => {
+                        let now = Instant::from_micros(now_us);
                         if let Some(prev) = self.last_sync_tick
                             && t.tick != prev.wrapping_add(1)
                         {
                             self.stats.sync_gaps += 1;
                         }
                         self.last_sync_tick = Some(t.tick);
-                        self.last_sync_at = Some(std::time::Instant::now());
+                        self.last_sync_at = Some(self.clock.now());
                         if self.sync_lost {
                             self.sync_lost = false;
                             tracing::warn!("lockstep syncs resumed (the fault stays latched)");
@@ -579,8 +610,8 @@ impl<T: Transport, F: FrameSource, P: Policy> Runner<T, F, P> {
                             }
                             SyncRefused::Backwards(_) => unreachable!("handled above"),
                         };
-                        let now = self.lock.now_us();
-                        self.last_sync_at = Some(std::time::Instant::now());
+                        let now = Instant::from_micros(self.lock.now_us());
+                        self.last_sync_at = Some(self.clock.now());
                         self.control.on_clock_fault(now, fault);
                         // Tick now (at the last accepted time): the stop burst goes out.
                         let r = self.tick(now);
@@ -596,14 +627,14 @@ impl<T: Transport, F: FrameSource, P: Policy> Runner<T, F, P> {
 
     /// Lockstep: `Fw_Tick` after every frame of the tick a sync caused, so the simulator
     /// can wait for it rather than for a guessed time.
-    fn ack_sync(&mut self, now_us: u64, tick: u16) {
+    fn ack_sync(&mut self, now: Instant, tick: u16) {
         if let Ok(f) = firmware::encode::<CanFrame>(&FwMessage::Tick(tick)) {
             match self.transport.send(&f) {
                 Ok(()) => self.stats.tx_frames += 1,
                 Err(e) => {
                     self.stats.tx_errors += 1;
                     tracing::error!(error = %e, "CAN write failed: comms fault latched");
-                    self.control.on_comms_error(now_us, CommsError::WriteFailed);
+                    self.control.on_comms_error(now, CommsError::WriteFailed);
                 }
             }
         }
@@ -614,7 +645,7 @@ impl<T: Transport, F: FrameSource, P: Policy> Runner<T, F, P> {
     fn check_sync_timeout(&mut self) -> Option<TickReport> {
         let timeout = self.guard.sync_timeout_us?;
         let at = self.last_sync_at?;
-        let silent = at.elapsed().as_micros() as u64;
+        let silent = (self.clock.now() - at).total_micros();
         if !self.sync_lost {
             if silent <= timeout {
                 return None;
@@ -623,15 +654,15 @@ impl<T: Transport, F: FrameSource, P: Policy> Runner<T, F, P> {
             self.stats.sync_losses += 1;
             let now = self.lockstep_now();
             self.control.on_clock_fault(now, ClockFault::SyncLost { silent_us: silent });
-            self.next_tick_us = now + self.period_us;
+            self.next_tick = now + self.period;
             self.stats.sync_lost_ticks += 1;
             return Some(self.tick(now));
         }
         let now = self.lockstep_now();
-        if now < self.next_tick_us {
+        if now < self.next_tick {
             return None;
         }
-        self.next_tick_us = now + self.period_us;
+        self.next_tick = now + self.period;
         self.stats.sync_lost_ticks += 1;
         Some(self.tick(now))
     }
@@ -645,7 +676,7 @@ impl<T: Transport, F: FrameSource, P: Policy> Runner<T, F, P> {
 
     /// Zero setpoints and `Set_Axis_State(IDLE)` to every wheel (SIGTERM path).
     pub fn shutdown(&mut self) {
-        let now = self.now_us();
+        let now = self.now();
         let mut out = OutFrames::new();
         self.control.shutdown(now, &mut out);
         self.send_all(now, &out);

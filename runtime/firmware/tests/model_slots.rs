@@ -20,7 +20,7 @@ fn verified_model_decides_by_colour() {
     ] {
         let px = common::solid(64, 48, rgb);
         let d = p
-            .decide(&CameraFrame {
+            .decide(&omnidrive_wheel_control::time::Instant::ZERO, &CameraFrame {
                 rgb: &px,
                 width: 64,
                 height: 48,

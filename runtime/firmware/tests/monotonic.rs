@@ -98,3 +98,45 @@ fn real_time_ticks_arm_decide_and_measure_latency() {
         l.quantile_us(0.5)
     );
 }
+
+/// A wall clock that moves `step_us` every time it is read: the runner's schedule in
+/// virtual time, whatever the host's load.
+struct MovesPerRead {
+    now: std::cell::Cell<u64>,
+    step_us: u64,
+}
+
+impl omnidrive_wheel_control::time::Clock for MovesPerRead {
+    fn now(&self) -> omnidrive_wheel_control::time::Instant {
+        self.now.set(self.now.get() + self.step_us);
+        omnidrive_wheel_control::time::Instant::from_micros(self.now.get())
+    }
+}
+
+/// The monotonic loop schedules on the clock it is given (`Runner::with_clock`): with a
+/// clock that moves 1 ms per read a 10 ms tick is never late; with one that moves 25 ms
+/// per read every tick after the first is an overrun. No CAN traffic, no camera frames.
+#[test]
+fn the_monotonic_schedule_runs_on_the_injected_clock() {
+    let blob = colour_model();
+    let cfg = Config::parse(&config_text("fake", "monotonic"), Path::new("/tmp/m.toml")).unwrap();
+    let (info, _) = verify(&blob, Path::new("m"), CAM.0, CAM.1).unwrap();
+    for (step_us, overruns) in [(1_000, 0), (25_000, 19)] {
+        let control =
+            ControlLoop::new(ModelPolicy::new(&blob).unwrap(), cfg.control_config(Some(info))).unwrap();
+        let bus = InProcessBus::new(64);
+        let (_camera, source) = shared_frames(CAM.0, CAM.1);
+        let clock = MovesPerRead { now: std::cell::Cell::new(0), step_us };
+        let mut runner =
+            Runner::with_clock(control, bus.endpoint(), source, ClockMode::Monotonic, 10_000, CAM, clock);
+        let stop = AtomicBool::new(false);
+        for _ in 0..20 {
+            runner.step(&stop).unwrap();
+        }
+        let s = *runner.stats();
+        assert_eq!((s.ticks, s.overruns), (20, overruns), "clock moving {step_us} µs per read");
+        assert_eq!(runner.control.counters().overruns, overruns as u32);
+        // 19 periods after the first tick at least, on the injected clock.
+        assert!(runner.now().total_micros() >= 19 * 10_000, "{}", runner.now());
+    }
+}

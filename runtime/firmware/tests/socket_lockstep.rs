@@ -28,8 +28,7 @@ fn every_socket_frame_is_decided_in_the_tick_of_its_sync() {
     let blob = colour_model();
     let cfg = Config::parse(&config_text("fake", "lockstep"), Path::new("/tmp/x.toml")).unwrap();
     let (info, _) = verify(&blob, Path::new("m"), CAM.0, CAM.1).unwrap();
-    let mut policy = ModelPolicy::new(&blob).unwrap();
-    policy.set_measure_time(false);
+    let policy = ModelPolicy::new(&blob).unwrap();
     let control = ControlLoop::new(policy, cfg.control_config(Some(info))).unwrap();
     let sock = common::tmpdir("socklock").join("frames.sock");
     let source = SocketFrameSource::bind(&sock, CAM.0, CAM.1).unwrap();

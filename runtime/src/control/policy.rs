@@ -3,6 +3,7 @@
 //! HIL scenarios.
 
 use omnidrive_wheel_control::motion::N_DISCRETE_ACTIONS;
+use omnidrive_wheel_control::time::Clock;
 
 /// One camera frame as the loop receives it: RGB8, row-major, no padding.
 #[derive(Debug, Clone, Copy)]
@@ -36,7 +37,8 @@ pub struct Decision {
     pub action: u8,
     /// Probabilities of actions 0..=3 (softmax of the logits), for telemetry.
     pub probs: [f32; N_DISCRETE_ACTIONS],
-    /// Time the decision took, µs (0 where the policy cannot measure it).
+    /// Time the decision took on the clock it was given, µs (0 on a stopped clock:
+    /// lockstep, tests).
     pub inference_us: u32,
 }
 
@@ -44,26 +46,30 @@ pub struct Decision {
 pub trait Policy {
     /// Why no decision could be made (frame does not fit the model, ...).
     type Error: core::fmt::Debug + Copy;
-    /// Runs the policy on `frame`.
-    fn decide(&mut self, frame: &CameraFrame<'_>) -> Result<Decision, Self::Error>;
+    /// Runs the policy on `frame`, timing itself on `clock` (the control loop's: the
+    /// monotonic clock on the robot, a stopped one in lockstep, so that a decision's
+    /// time is never the one non-deterministic byte of a replayed run).
+    fn decide(&mut self, clock: &dyn Clock, frame: &CameraFrame<'_>) -> Result<Decision, Self::Error>;
 }
 
 impl<P: Policy + ?Sized> Policy for &mut P {
     type Error = P::Error;
-    fn decide(&mut self, frame: &CameraFrame<'_>) -> Result<Decision, Self::Error> {
-        (**self).decide(frame)
+    fn decide(&mut self, clock: &dyn Clock, frame: &CameraFrame<'_>) -> Result<Decision, Self::Error> {
+        (**self).decide(clock, frame)
     }
 }
 
 /// Runs `model` on `frame` in `arena` (preprocessing as the blob says, then the graph)
 /// and turns its output into a [`Decision`] (argmax action, probabilities of actions
-/// 0..=3, `inference_us = 0`: there is no clock here). The one mapping from engine
-/// output to decision, shared by [`ArenaPolicy`] and the firmware's timed policy.
+/// 0..=3, `inference_us` measured on `clock`). The one mapping from engine output to
+/// decision, shared by [`ArenaPolicy`] and the firmware's policy.
 pub fn model_decision(
     model: &crate::Model<'_>,
     arena: &mut [f32],
+    clock: &dyn Clock,
     frame: &CameraFrame<'_>,
 ) -> Result<Decision, crate::RunError> {
+    let t0 = clock.now();
     let f = crate::Frame::rgb8(frame.rgb, frame.width as usize, frame.height as usize);
     let out = model.infer(&f, arena)?;
     let mut probs = [0.0f32; N_DISCRETE_ACTIONS];
@@ -73,7 +79,7 @@ pub fn model_decision(
     Ok(Decision {
         action: out.action.min(u8::MAX as usize) as u8,
         probs,
-        inference_us: 0,
+        inference_us: (clock.now() - t0).total_micros().min(u32::MAX as u64) as u32,
     })
 }
 
@@ -105,7 +111,7 @@ impl<'m, 'a> ArenaPolicy<'m, 'a> {
 
 impl Policy for ArenaPolicy<'_, '_> {
     type Error = crate::RunError;
-    fn decide(&mut self, frame: &CameraFrame<'_>) -> Result<Decision, crate::RunError> {
-        model_decision(&self.model, self.arena, frame)
+    fn decide(&mut self, clock: &dyn Clock, frame: &CameraFrame<'_>) -> Result<Decision, crate::RunError> {
+        model_decision(&self.model, self.arena, clock, frame)
     }
 }

@@ -11,6 +11,12 @@ use super::*;
 
 const TICK_US: u64 = 10_000;
 
+/// The rig keeps virtual time as µs (the virtual ODrives' unit); the loop takes an
+/// [`Instant`], which is also the stopped clock lockstep ticks on.
+fn at(us: u64) -> Instant {
+    Instant::from_micros(us)
+}
+
 #[derive(Debug, Clone, Copy)]
 struct Scripted {
     action: u8,
@@ -20,7 +26,7 @@ struct Scripted {
 
 impl Policy for Scripted {
     type Error = ();
-    fn decide(&mut self, frame: &CameraFrame<'_>) -> Result<Decision, ()> {
+    fn decide(&mut self, _clock: &dyn Clock, frame: &CameraFrame<'_>) -> Result<Decision, ()> {
         self.calls += 1;
         if self.fail || frame.width != 4 {
             return Err(());
@@ -124,7 +130,7 @@ impl Rig {
         let cam = self.next_camera(self.now);
         let mut out = OutFrames::new();
         let r = self.cl.tick(
-            self.now,
+            &at(self.now),
             TickInput {
                 frames: &frames[..k],
                 camera: camera.then_some(cam),
@@ -168,7 +174,7 @@ impl Rig {
         let now = self.now + after_us;
         let cam = self.next_camera(now);
         let mut out = OutFrames::new();
-        let r = self.cl.on_camera(now, cam, &mut out);
+        let r = self.cl.on_camera(&at(now), cam, &mut out);
         self.deliver(now, out);
         r
     }
@@ -480,7 +486,7 @@ fn shutdown_writes_zero_and_idle_for_every_wheel() {
         r.tick(true);
     }
     let mut out = OutFrames::new();
-    assert_eq!(r.cl.shutdown(r.now, &mut out), 6);
+    assert_eq!(r.cl.shutdown(at(r.now), &mut out), 6);
     let msgs: [_; 6] =
         core::array::from_fn(|i| cansimple::decode(out.iter().nth(i).unwrap()).unwrap());
     for (i, (node, m)) in msgs.iter().enumerate() {
@@ -597,7 +603,7 @@ fn model_policy_needs_a_big_enough_arena() {
     let mut p = ArenaPolicy::new(model, &mut arena).unwrap();
     let green = [0u8, 255, 0, 0, 255, 0];
     let d = p
-        .decide(&CameraFrame {
+        .decide(&EveryRead(core::cell::Cell::new(0)), &CameraFrame {
             rgb: &green,
             width: 2,
             height: 1,
@@ -606,9 +612,20 @@ fn model_policy_needs_a_big_enough_arena() {
         })
         .unwrap();
     assert_eq!(d.action, 1);
+    assert_eq!(d.inference_us, 250, "timed on the clock it was given: one read before, one after");
     // softmax([0, 1, 0, 0.5]): p1 = e / (2 + e + e^0.5) = 0.4269
     assert!((d.probs.iter().sum::<f32>() - 1.0).abs() < 1e-5);
     assert!((d.probs[1] - 0.4269).abs() < 1e-3, "{:?}", d.probs);
+}
+
+/// A clock that moves 250 µs every time it is read.
+struct EveryRead(core::cell::Cell<u64>);
+
+impl Clock for EveryRead {
+    fn now(&self) -> Instant {
+        self.0.set(self.0.get() + 250);
+        at(self.0.get())
+    }
 }
 
 #[test]

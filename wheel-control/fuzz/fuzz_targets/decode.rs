@@ -9,6 +9,7 @@
 
 use embedded_can::{ExtendedId, Frame, Id, StandardId};
 use libfuzzer_sys::fuzz_target;
+use omnidrive_wheel_control::time::Instant;
 use omnidrive_wheel_control::cansimple::{self, AxisState, Message};
 use omnidrive_wheel_control::protocol::{self, BusMessage, CanFrame, firmware};
 use omnidrive_wheel_control::supervisor::{
@@ -109,14 +110,14 @@ fuzz_target!(|data: &[u8]| {
             0 | 1 => {
                 let take = rest.len().min(14);
                 if let Some(f) = frame_from(&rest[..take]) {
-                    sup.on_frame(now, &f);
+                    sup.on_frame(Instant::from_micros(now), &f);
                 }
                 rest = &rest[take..];
             }
             2 => {
                 let before = sup.state();
                 let mut buf: TickBuf<CanFrame> = FrameBuf::new();
-                let n = sup.tick(now, &mut buf).expect("a TickBuf always has room");
+                let n = sup.tick(Instant::from_micros(now), &mut buf).expect("a TickBuf always has room");
                 assert!(n <= MAX_FRAMES_PER_TICK && n == buf.len());
                 if !ever_armed && !before.is_latched() && !sup.state().is_latched() {
                     assert_eq!(n, 0, "frames sent although never armed nor latched");
@@ -126,7 +127,7 @@ fuzz_target!(|data: &[u8]| {
                 }
             }
             3 => {
-                if sup.arm(now).is_ok() {
+                if sup.arm(Instant::from_micros(now)).is_ok() {
                     ever_armed = true;
                 }
             }
@@ -137,19 +138,19 @@ fuzz_target!(|data: &[u8]| {
                     v[i] = f32::from_le_bytes([c[0], c[1], c[2], c[3]]);
                 }
                 rest = &rest[take..];
-                let _ = sup.set_wheel_setpoints(now, v);
+                let _ = sup.set_wheel_setpoints(Instant::from_micros(now), v);
             }
             5 => {
-                let _ = sup.clear(now);
+                let _ = sup.clear(Instant::from_micros(now));
             }
-            6 => sup.disarm(now),
+            6 => sup.disarm(Instant::from_micros(now)),
             _ => match op >> 6 {
-                0 => sup.estop(now, EStopSource::Host),
-                1 => sup.on_comms_error(now, CommsError::BusOff),
+                0 => sup.estop(Instant::from_micros(now), EStopSource::Host),
+                1 => sup.on_comms_error(Instant::from_micros(now), CommsError::BusOff),
                 2 => now = now.saturating_sub(5_000), // clocks that jump back
                 _ => {
                     let mut tiny: FrameBuf<CanFrame, 1> = FrameBuf::new();
-                    let _ = sup.tick(now, &mut tiny);
+                    let _ = sup.tick(Instant::from_micros(now), &mut tiny);
                 }
             },
         }

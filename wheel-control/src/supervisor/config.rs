@@ -4,6 +4,7 @@ use core::fmt;
 
 use crate::cansimple::{InputMode, MAX_NODE_ID};
 use crate::odrive_endpoints::{EndpointTable, MAX_CONFIG_TABLES};
+use crate::time::Duration;
 
 /// A node is declared lost when its heartbeat is missing for more than this many
 /// heartbeat periods (DESIGN.md safety list).
@@ -213,15 +214,34 @@ impl SupervisorConfig {
         Ok(())
     }
 
-    /// First interval between repeated stop requests to a node, µs (two heartbeat
+    /// First interval between repeated stop requests to a node (two heartbeat
     /// periods: time for the node to act and report).
-    pub fn stop_retry_first_us(&self) -> u64 {
-        self.heartbeat_period_us.saturating_mul(2).min(self.stop_retry_max_us)
+    pub fn stop_retry_first(&self) -> Duration {
+        self.heartbeat_period().saturating_mul(2).min(self.stop_retry_max())
     }
 
-    /// Heartbeat silence after which a node counts as lost, µs.
-    pub fn heartbeat_loss_us(&self) -> u64 {
-        self.heartbeat_period_us
-            .saturating_mul(HEARTBEAT_LOSS_PERIODS)
+    /// Heartbeat silence after which a node counts as lost.
+    pub fn heartbeat_loss(&self) -> Duration {
+        self.heartbeat_period().saturating_mul(HEARTBEAT_LOSS_PERIODS)
+    }
+
+    /// [`SupervisorConfig::heartbeat_period_us`] as a [`Duration`].
+    pub fn heartbeat_period(&self) -> Duration {
+        Duration::from_micros(self.heartbeat_period_us)
+    }
+
+    /// [`SupervisorConfig::arming_timeout_us`] as a [`Duration`].
+    pub fn arming_timeout(&self) -> Duration {
+        Duration::from_micros(self.arming_timeout_us)
+    }
+
+    /// [`SupervisorConfig::deadman_timeout_us`] as a [`Duration`].
+    pub fn deadman_timeout(&self) -> Duration {
+        Duration::from_micros(self.deadman_timeout_us)
+    }
+
+    /// [`SupervisorConfig::stop_retry_max_us`] as a [`Duration`].
+    pub fn stop_retry_max(&self) -> Duration {
+        Duration::from_micros(self.stop_retry_max_us)
     }
 }

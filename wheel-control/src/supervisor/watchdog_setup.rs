@@ -8,10 +8,10 @@
 //! 1. asks `Get_Version` (RTR) and looks the firmware + board up in the endpoint tables
 //!    ([`crate::odrive_endpoints`]) — an unknown combination is refused, never guessed;
 //! 2. writes `watchdog_timeout` (seconds, float) and `enable_watchdog = true` with `RxSdo`;
-//! 3. waits [`SDO_SETTLE_US`] (firmware 0.6.11 confirms a write with a `TxSdo` of its own,
+//! 3. waits [`SDO_SETTLE`] (firmware 0.6.11 confirms a write with a `TxSdo` of its own,
 //!    which must not be taken for the read answer), then reads both back and compares.
 //!
-//! Requests that get no answer are repeated every [`SETUP_RETRY_US`]; the supervisor's
+//! Requests that get no answer are repeated every [`SETUP_RETRY`]; the supervisor's
 //! arming timeout bounds the whole sequence. Pure: time comes in, messages go out through
 //! a callback, nothing is allocated.
 
@@ -19,11 +19,12 @@ use core::fmt;
 
 use crate::cansimple::{Message, SdoOpcode, Version};
 use crate::odrive_endpoints::{self, EndpointTable, MAX_CONFIG_TABLES};
+use crate::time::{Duration, Instant};
 
 /// Wait between the writes and the reads (ODrive's own examples wait 10–100 ms).
-pub const SDO_SETTLE_US: u64 = 50_000;
+pub const SDO_SETTLE: Duration = Duration::from_millis(50);
 /// Re-request interval for an unanswered `Get_Version` or read.
-pub const SETUP_RETRY_US: u64 = 100_000;
+pub const SETUP_RETRY: Duration = Duration::from_millis(100);
 
 /// What the setup of one node is waiting for (for the fault when it never comes).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -103,23 +104,23 @@ pub enum Stage {
     /// Asking `Get_Version` (`None`: not asked yet).
     AskVersion {
         /// When it was last asked.
-        asked_at: Option<u64>,
+        asked_at: Option<Instant>,
     },
     /// Writes go out on the next poll.
     Write(EndpointTable),
-    /// Writes sent; reads go out once [`SDO_SETTLE_US`] has passed.
+    /// Writes sent; reads go out once [`SDO_SETTLE`] has passed.
     Settle {
         /// The table in use.
         table: EndpointTable,
         /// When the writes went out.
-        written_at: u64,
+        written_at: Instant,
     },
     /// Reads sent; collecting the two answers.
     Read {
         /// The table in use.
         table: EndpointTable,
         /// When the reads last went out.
-        read_at: u64,
+        read_at: Instant,
         /// `watchdog_timeout`, `enable_watchdog` as read.
         got: [Option<u32>; 2],
     },
@@ -208,7 +209,7 @@ impl WatchdogSetup {
     }
 
     /// Sends what is due at `now` through `send`.
-    pub fn poll(&mut self, now: u64, p: &SetupParams, mut send: impl FnMut(Message)) {
+    pub fn poll(&mut self, now: Instant, p: &SetupParams, mut send: impl FnMut(Message)) {
         let read = |send: &mut dyn FnMut(Message), endpoint| {
             send(Message::RxSdo {
                 opcode: SdoOpcode::Read,
@@ -218,7 +219,7 @@ impl WatchdogSetup {
         };
         match self.stage {
             Stage::AskVersion { asked_at } => {
-                if asked_at.is_none_or(|t| now.saturating_sub(t) >= SETUP_RETRY_US) {
+                if asked_at.is_none_or(|t| now - t >= SETUP_RETRY) {
                     send(Message::GetVersionRequest);
                     self.stage = Stage::AskVersion {
                         asked_at: Some(now),
@@ -243,7 +244,7 @@ impl WatchdogSetup {
                 };
             }
             Stage::Settle { table, written_at } => {
-                if now.saturating_sub(written_at) >= SDO_SETTLE_US {
+                if now - written_at >= SDO_SETTLE {
                     read(&mut send, table.ids.watchdog_timeout);
                     read(&mut send, table.ids.enable_watchdog);
                     self.stage = Stage::Read {
@@ -258,7 +259,7 @@ impl WatchdogSetup {
                 read_at,
                 got,
             } => {
-                if now.saturating_sub(read_at) >= SETUP_RETRY_US {
+                if now - read_at >= SETUP_RETRY {
                     if got[0].is_none() {
                         read(&mut send, table.ids.watchdog_timeout);
                     }
@@ -353,7 +354,8 @@ mod tests {
         }
     }
 
-    fn polled(s: &mut WatchdogSetup, now: u64) -> heapless_list::List {
+    fn polled(s: &mut WatchdogSetup, now_us: u64) -> heapless_list::List {
+        let now = Instant::from_micros(now_us);
         let mut out = heapless_list::List::default();
         s.poll(now, &params(), |m| out.push(m));
         out
@@ -437,7 +439,7 @@ mod tests {
         polled(&mut s, 0);
         s.on_version(s1(), &p);
         polled(&mut s, 0);
-        polled(&mut s, SDO_SETTLE_US);
+        polled(&mut s, SDO_SETTLE.total_micros());
         let id = ODRIVE_S1_0_6_11.ids.watchdog_timeout;
         s.on_tx_sdo(id, 0, &p);
         assert_eq!(

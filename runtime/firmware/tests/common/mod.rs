@@ -200,8 +200,7 @@ impl<'m> Rig<'m> {
         let cfg = Config::parse(&text, Path::new("/tmp/rig.toml")).expect("rig config");
         let (info, _) =
             omnidrive_firmware::model::verify(blob, Path::new("rig"), CAM.0, CAM.1).expect("model");
-        let mut policy = ModelPolicy::new(blob).expect("policy");
-        policy.set_measure_time(false);
+        let policy = ModelPolicy::new(blob).expect("policy");
         let control = ControlLoop::new(policy, cfg.control_config(Some(info))).expect("control");
         let bus = InProcessBus::new(256);
         let fw = bus.endpoint();
