@@ -43,6 +43,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use omnidrive_sim::dataset::SamplingMode;
 use omnidrive_sim::eval::{EvalPolicy, EvalReport, episode_seed, evaluate_with_effects};
 use omnidrive_sim::perturb::Perturbation;
+use omnidrive_sim::randomize::Randomization;
 use omnidrive_sim::render::FrameEffects;
 use omnidrive_sim::{EnvConfig, Look, RenderConfig, Renderer, Task};
 
@@ -528,9 +529,74 @@ fn sanity(out: &Path, stages: &[PathBuf], m: &Matrix, eval_episodes: usize) -> R
     Ok(())
 }
 
+/// Seconds spent per step of a run, keyed as in forgetting.json's `meta.timings`.
+type Timings = serde_json::Map<String, serde_json::Value>;
+
+/// What every stage of one pipeline run reads: the arguments and what [`prepare`] resolved
+/// from them before any work started.
+struct Run<'a> {
+    a: &'a PipelineArgs,
+    sz: Sizes,
+    tasks: [Task; 3],
+    mode: SamplingMode,
+    teachers: TaskTeachers,
+    look: Look,
+    /// The Python with `omnidrive.distill`.
+    py: PathBuf,
+    /// This binary, for `omnidrive compile`.
+    exe: PathBuf,
+    eval_seed: u64,
+    /// Every dataset's episode seeds `lo..hi`, in recording order.
+    training_seeds: Vec<(u64, u64)>,
+    randomization: Option<Randomization>,
+}
+
+impl Run<'_> {
+    /// (row name in the forgetting matrix, short name) of stage `i`; the stage after the
+    /// last task is the DAgger round's.
+    fn stage_label(&self, i: usize) -> (String, String) {
+        let tasks = &self.tasks;
+        if i < tasks.len() {
+            let seen = tasks[..=i].iter().map(|t| t.name()).collect::<Vec<_>>().join("+");
+            (format!("student after stage {} ({seen})", i + 1), format!("student {}", i + 1))
+        } else {
+            let d = self.a.dagger_tasks.iter().map(|t| t.name()).collect::<Vec<_>>().join(",");
+            (format!("student after stage {} + DAgger ({d})", tasks.len()), format!("student {}+dagger", tasks.len()))
+        }
+    }
+}
+
 /// `omnidrive pipeline`: datasets → distillation → export → compile → evaluation.
 pub fn pipeline(a: &PipelineArgs) -> Result<()> {
     let t_all = Instant::now();
+    let run = prepare(a)?;
+    let mut timings = Timings::new();
+    let (datasets, mut stages) = continual_stages(&run, &mut timings)?;
+    if a.dagger_episodes > 0 {
+        stages.push(dagger_round(&run, &stages, &datasets, &mut timings)?);
+    }
+    let (mut m, teacher_row) = forgetting_matrix(&run, &stages, &mut timings)?;
+    if a.robustness {
+        robustness_table(&run, &stages, &teacher_row, &mut timings)?;
+    }
+    timings.insert("total_s".into(), t_all.elapsed().as_secs_f64().into());
+    describe_run(&mut m, &run, timings);
+    write_report(&run, &m)?;
+    if a.quick {
+        quick_checks(&run, &stages, &m)?;
+    }
+    println!(
+        "pipeline: done in {:.0} s; results in {}",
+        t_all.elapsed().as_secs_f64(),
+        a.out.display()
+    );
+    Ok(())
+}
+
+/// Everything that can fail cheaply, before hours of recording and training: sampling mode,
+/// teachers (every ONNX file loaded), assets, the output folder, the seed check, the
+/// randomisation; prints the banner and writes OUT/randomization.md.
+fn prepare(a: &PipelineArgs) -> Result<Run<'_>> {
     let sz = a.sizes();
     let tasks = Task::PAPER;
     let mode: SamplingMode = a.sampling.parse()?;
@@ -544,7 +610,20 @@ pub fn pipeline(a: &PipelineArgs) -> Result<()> {
     let exe =
         std::env::current_exe().context("locating the omnidrive binary for `omnidrive compile`")?;
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
-    println!(
+    println!("{}", banner(a, &sz, &teachers, &tasks));
+    let eval_seed = a.eval_seed.unwrap_or(a.seed);
+    let training_seeds = training_seeds(a, &sz, mode, &tasks, eval_seed)?;
+    let randomization = a.randomization.resolve()?;
+    if let Some(r) = &randomization {
+        let p = a.out.join("randomization.md");
+        std::fs::write(&p, r.to_markdown()).with_context(|| format!("writing {}", p.display()))?;
+    }
+    Ok(Run { a, sz, tasks, mode, teachers, look, py, exe, eval_seed, training_seeds, randomization })
+}
+
+/// The first line of a run: what it will do.
+fn banner(a: &PipelineArgs, sz: &Sizes, teachers: &TaskTeachers, tasks: &[Task]) -> String {
+    format!(
         "pipeline: {} · {} episodes/task ({}{}) · teachers {} · {} epochs{} · {}x{} student · {} eval episodes · seed {} · out {}",
         if a.quick { "quick" } else { "full" },
         sz.episodes,
@@ -558,7 +637,7 @@ pub fn pipeline(a: &PipelineArgs) -> Result<()> {
         } else {
             String::new()
         },
-        teachers.describe(&tasks),
+        teachers.describe(tasks),
         sz.epochs,
         if a.dagger_episodes > 0 {
             format!(
@@ -575,241 +654,261 @@ pub fn pipeline(a: &PipelineArgs) -> Result<()> {
         sz.eval_episodes,
         a.seed,
         a.out.display()
-    );
-    // every dataset episode seed, and the evaluation's: they must not meet
-    let eval_seed = a.eval_seed.unwrap_or(a.seed);
-    let mut training_seeds: Vec<(u64, u64)> = Vec::new();
+    )
+}
+
+/// Every dataset episode seed range `lo..hi` in recording order (DAgger's after its task's
+/// others), once no evaluation episode is found among them: a student evaluated on the
+/// episodes it was trained on would look better than it is.
+fn training_seeds(
+    a: &PipelineArgs,
+    sz: &Sizes,
+    mode: SamplingMode,
+    tasks: &[Task],
+    eval_seed: u64,
+) -> Result<Vec<(u64, u64)>> {
+    let mut seeds = Vec::new();
     for (i, task) in tasks.iter().enumerate() {
-        let on = 1000 * (i as u64 + 1) * (a.seed + 1);
-        training_seeds.push((on, on + u64::from(sz.episodes)));
-        if a.walker_episodes > 0 && a.walker_tasks.contains(task) {
-            let w = 7000 * (i as u64 + 1) * (a.seed + 1);
-            training_seeds.push((w, w + u64::from(a.walker_episodes)));
+        for d in task_datasets(a, sz, mode, i, *task) {
+            seeds.push((d.seed, d.seed + u64::from(d.episodes)));
         }
         if a.dagger_episodes > 0 && a.dagger_tasks.contains(task) {
             let d = dagger::episode_seed_base(i, a.seed);
-            training_seeds.push((d, d + u64::from(a.dagger_episodes)));
+            seeds.push((d, d + u64::from(a.dagger_episodes)));
         }
     }
     if let Some(t) = a.dagger_tasks.iter().find(|t| !tasks.contains(t)) {
-        bail!("--dagger-tasks {t}: not one of the pipeline's tasks ({})", tasks.map(|t| t.name()).join(", "));
+        bail!("--dagger-tasks {t}: not one of the pipeline's tasks ({})", tasks.iter().map(|t| t.name()).collect::<Vec<_>>().join(", "));
     }
     let eval_seeds: Vec<u64> = (0..sz.eval_episodes).map(|i| episode_seed(eval_seed, i)).collect();
-    if let Some(s) = eval_seeds.iter().find(|s| training_seeds.iter().any(|(lo, hi)| (*lo..*hi).contains(*s))) {
+    if let Some(s) = eval_seeds.iter().find(|s| seeds.iter().any(|(lo, hi)| (*lo..*hi).contains(*s))) {
         bail!("evaluation episode seed {s} (base --eval-seed {eval_seed}) was also used to record a dataset; pick another --eval-seed");
     }
-    let randomization = a.randomization.resolve()?;
-    if let Some(r) = &randomization {
-        let p = a.out.join("randomization.md");
-        std::fs::write(&p, r.to_markdown()).with_context(|| format!("writing {}", p.display()))?;
+    Ok(seeds)
+}
+
+/// One dataset that task i's stage trains on, recorded before the stage.
+struct TaskDataset {
+    /// After `omnirobot_<task>` in the folder name.
+    suffix: &'static str,
+    episodes: u32,
+    /// Episode k uses `seed + k`.
+    seed: u64,
+    mode: SamplingMode,
+}
+
+/// The datasets of task `index`, in recording order: the `--sampling` set, then the grid
+/// walker's when the task is in `--walker-tasks`. The seed check ([`training_seeds`]) and
+/// the recorder ([`record_task`]) both read this one list, so the seeds checked against the
+/// evaluation's are the seeds recorded.
+fn task_datasets(a: &PipelineArgs, sz: &Sizes, mode: SamplingMode, index: usize, task: Task) -> Vec<TaskDataset> {
+    let stream = (index as u64 + 1) * (a.seed + 1);
+    let mut sets = vec![TaskDataset { suffix: "", episodes: sz.episodes, seed: 1000 * stream, mode }];
+    if a.walker_episodes > 0 && a.walker_tasks.contains(&task) {
+        sets.push(TaskDataset {
+            suffix: "_walker",
+            episodes: a.walker_episodes,
+            seed: 7000 * stream,
+            mode: SamplingMode::GridWalker,
+        });
     }
+    sets
+}
+
+/// `OUT/datasets/omnirobot_<task><suffix>`: robotics-rl-srl's dataset names.
+fn dataset_dir(out: &Path, task: Task, suffix: &str) -> PathBuf {
+    out.join("datasets").join(format!("omnirobot_{}{suffix}", task.name().to_ascii_lowercase()))
+}
+
+/// Records task `index`'s datasets ([`task_datasets`]), or reuses them with --resume, each
+/// labelled by a fresh instance of the task's teacher; returns their folders.
+fn record_task(run: &Run, index: usize, task: Task) -> Result<Vec<PathBuf>> {
+    let a = run.a;
+    let mut dirs = Vec::new();
+    for d in task_datasets(a, &run.sz, run.mode, index, task) {
+        let rec = record::Recording {
+            dir: dataset_dir(&a.out, task, d.suffix),
+            task,
+            episodes: d.episodes,
+            seed: d.seed,
+            mode: d.mode,
+            size: a.size,
+            randomization: run.randomization,
+            look: &run.look,
+            resume: a.resume,
+            label: format!("stage {}/3", index + 1),
+        };
+        dirs.push(record::record(&rec, run.teachers.get(task).build(task)?.as_mut(), None)?);
+    }
+    Ok(dirs)
+}
+
+/// DisCoRL's continual sequence: for task i, record D_i with its teacher, then distil
+/// D_1 ∪ … ∪ D_i into student i. Returns every dataset in order and the stage folders.
+fn continual_stages(run: &Run, timings: &mut Timings) -> Result<(Vec<PathBuf>, Vec<PathBuf>)> {
     let mut datasets = Vec::new();
     let mut stages = Vec::new();
-    let mut timings = serde_json::Map::new();
-    for (i, task) in tasks.iter().enumerate() {
-        let n = i + 1;
-        // 1. the dataset of task i, recorded with its teacher
-        let ds = a
-            .out
-            .join("datasets")
-            .join(format!("omnirobot_{}", task.name().to_ascii_lowercase()));
+    for (i, task) in run.tasks.iter().enumerate() {
         let t0 = Instant::now();
-        let rec = |dir: PathBuf, episodes: u32, seed: u64, mode: SamplingMode| record::Recording {
-            dir,
-            task: *task,
-            episodes,
-            seed,
-            mode,
-            size: a.size,
-            randomization,
-            look: &look,
-            resume: a.resume,
-            label: format!("stage {n}/3"),
-        };
-        let on_policy = rec(ds, sz.episodes, 1000 * (i as u64 + 1) * (a.seed + 1), mode);
-        datasets.push(record::record(&on_policy, teachers.get(*task).build(*task)?.as_mut(), None)?);
-        if a.walker_episodes > 0 && a.walker_tasks.contains(task) {
-            let wds = a
-                .out
-                .join("datasets")
-                .join(format!("omnirobot_{}_walker", task.name().to_ascii_lowercase()));
-            let walker = rec(wds, a.walker_episodes, 7000 * (i as u64 + 1) * (a.seed + 1), SamplingMode::GridWalker);
-            datasets.push(record::record(&walker, teachers.get(*task).build(*task)?.as_mut(), None)?);
-        }
-        timings.insert(
-            format!("dataset_{}_s", task.name()),
-            t0.elapsed().as_secs_f64().into(),
-        );
-        // 2. distil D_1 ∪ … ∪ D_i
-        let stage = a.out.join(format!("stage{n}"));
-        if a.resume && stage.join("student.odm").exists() && stage.join("train_log.json").exists() {
-            println!(
-                "stage {n}/3: reusing {}",
-                stage.join("student.odm").display()
-            );
-            stages.push(stage);
-            continue;
-        }
-        let t0 = Instant::now();
-        let epochs = if n == tasks.len() {
-            sz.epochs
-        } else {
-            sz.early_epochs
-        };
-        let c = distill_command(&py, &stage, &datasets, a.size, epochs, a.seed, &a.loss, &a.norm, None);
-        println!(
-            "stage {n}/3: distilling {} into {}",
-            datasets
-                .iter()
-                .map(|d| d.display().to_string())
-                .collect::<Vec<_>>()
-                .join(" + "),
-            stage.display()
-        );
-        run_cmd(c, "distillation (python -m omnidrive.distill train)")?;
-        timings.insert(
-            format!("train_stage{n}_s"),
-            t0.elapsed().as_secs_f64().into(),
-        );
-        // 3. compile the ONNX export into a runtime blob
-        compile_stage(&exe, &stage)?;
-        stages.push(stage);
+        datasets.extend(record_task(run, i, *task)?);
+        timings.insert(format!("dataset_{}_s", task.name()), t0.elapsed().as_secs_f64().into());
+        stages.push(distill_stage(run, i + 1, &datasets, timings)?);
     }
-    // 3b. one DAgger round: the final student drives, the teachers label, fine-tune
-    if a.dagger_episodes > 0 {
-        let last = stages.last().cloned().context("no stage to refine")?;
-        let d = dagger::run(&dagger::Round {
-            out: &a.out,
-            tasks: &tasks,
-            dagger_tasks: &a.dagger_tasks,
-            episodes: a.dagger_episodes,
-            epochs: a.dagger_epochs,
-            last_stage: &last,
-            datasets: &datasets,
-            teachers: &teachers,
-            look: &look,
-            randomization,
-            size: a.size,
-            seed: a.seed,
-            loss: &a.loss,
-            norm: &a.norm,
-            python: &py,
-            omnidrive: &exe,
-            resume: a.resume,
-        })?;
-        timings.insert("dataset_dagger_s".into(), d.dataset_s.into());
-        timings.insert("train_dagger_s".into(), d.train_s.into());
-        stages.push(d.stage);
+    Ok((datasets, stages))
+}
+
+/// Stage `n`: distils `datasets` into OUT/stage<n> and compiles its ONNX export into a
+/// runtime blob; with --resume a stage that has its blob and train log is kept as it is.
+fn distill_stage(run: &Run, n: usize, datasets: &[PathBuf], timings: &mut Timings) -> Result<PathBuf> {
+    let a = run.a;
+    let stage = a.out.join(format!("stage{n}"));
+    if a.resume && stage.join("student.odm").exists() && stage.join("train_log.json").exists() {
+        println!("stage {n}/3: reusing {}", stage.join("student.odm").display());
+        return Ok(stage);
     }
-    let stage_label = |i: usize| -> (String, String) {
-        if i < tasks.len() {
-            let seen = tasks[..=i].iter().map(|t| t.name()).collect::<Vec<_>>().join("+");
-            (format!("student after stage {} ({seen})", i + 1), format!("student {}", i + 1))
-        } else {
-            let d = a.dagger_tasks.iter().map(|t| t.name()).collect::<Vec<_>>().join(",");
-            (format!("student after stage {} + DAgger ({d})", tasks.len()), format!("student {}+dagger", tasks.len()))
-        }
-    };
-    // 4. every student and the teacher on every task, in the runtime
+    let t0 = Instant::now();
+    // the earlier students only feed the forgetting matrix: --early-epochs may cut them short
+    let epochs = if n == run.tasks.len() { run.sz.epochs } else { run.sz.early_epochs };
+    let c = distill_command(&run.py, &stage, datasets, a.size, epochs, a.seed, &a.loss, &a.norm, None);
+    println!(
+        "stage {n}/3: distilling {} into {}",
+        datasets.iter().map(|d| d.display().to_string()).collect::<Vec<_>>().join(" + "),
+        stage.display()
+    );
+    run_cmd(c, "distillation (python -m omnidrive.distill train)")?;
+    timings.insert(format!("train_stage{n}_s"), t0.elapsed().as_secs_f64().into());
+    compile_stage(&run.exe, &stage)?;
+    Ok(stage)
+}
+
+/// One DAgger round after the last stage ([`dagger`]): the final student drives, the
+/// teachers label, the student is fine-tuned; returns the refined stage, the final student.
+fn dagger_round(run: &Run, stages: &[PathBuf], datasets: &[PathBuf], timings: &mut Timings) -> Result<PathBuf> {
+    let a = run.a;
+    let last = stages.last().cloned().context("no stage to refine")?;
+    let d = dagger::run(&dagger::Round {
+        out: &a.out,
+        tasks: &run.tasks,
+        dagger_tasks: &a.dagger_tasks,
+        episodes: a.dagger_episodes,
+        epochs: a.dagger_epochs,
+        last_stage: &last,
+        datasets,
+        teachers: &run.teachers,
+        look: &run.look,
+        randomization: run.randomization,
+        size: a.size,
+        seed: a.seed,
+        loss: &a.loss,
+        norm: &a.norm,
+        python: &run.py,
+        omnidrive: &run.exe,
+        resume: a.resume,
+    })?;
+    timings.insert("dataset_dagger_s".into(), d.dataset_s.into());
+    timings.insert("train_dagger_s".into(), d.train_s.into());
+    Ok(d.stage)
+}
+
+/// The forgetting matrix: every student (in the runtime) and each task's own teacher (the
+/// reference of the % table) on every task. Returns it and the teacher row's name.
+fn forgetting_matrix(run: &Run, stages: &[PathBuf], timings: &mut Timings) -> Result<(Matrix, String)> {
+    let (a, sz) = (run.a, &run.sz);
     let t0 = Instant::now();
     let mut m = Matrix::new(&["TR", "TC", "TE"]);
     for (i, s) in stages.iter().enumerate() {
-        let (name, short) = stage_label(i);
-        for task in tasks {
+        let (name, short) = run.stage_label(i);
+        for task in run.tasks {
             let mut p = RuntimePolicy::load(&s.join("student.odm"), Choice::Argmax, a.seed)?
                 .named(short.clone());
-            let r = run_eval(&mut p, task, sz.eval_episodes, eval_seed, &look, a.size)?;
-            println!(
-                "eval: {name} on {}: {:.1} ± {:.1}",
-                task.name(),
-                r.reward.mean,
-                r.reward.std
-            );
+            let r = run_eval(&mut p, task, sz.eval_episodes, run.eval_seed, &run.look, a.size)?;
+            println!("eval: {name} on {}: {:.1} ± {:.1}", task.name(), r.reward.mean, r.reward.std);
             m.put(&name, task.name(), &r);
         }
     }
-    // each task's own teacher on it (the reference of the % table)
-    let teacher_row = if teachers.all_oracle() {
+    let teacher_row = if run.teachers.all_oracle() {
         "teacher (oracle)".to_string()
     } else {
-        format!("teacher ({})", teachers.describe(&tasks))
+        format!("teacher ({})", run.teachers.describe(&run.tasks))
     };
-    for task in tasks {
-        let mut p = TeacherPolicy::new(teachers.get(task).build(task)?, Choice::Argmax, a.seed);
-        let r = run_eval(&mut p, task, sz.eval_episodes, eval_seed, &look, a.size)?;
-        println!(
-            "eval: {} on {}: {:.1} ± {:.1}",
-            p.name(),
-            task.name(),
-            r.reward.mean,
-            r.reward.std
-        );
+    for task in run.tasks {
+        let mut p = TeacherPolicy::new(run.teachers.get(task).build(task)?, Choice::Argmax, a.seed);
+        let r = run_eval(&mut p, task, sz.eval_episodes, run.eval_seed, &run.look, a.size)?;
+        println!("eval: {} on {}: {:.1} ± {:.1}", p.name(), task.name(), r.reward.mean, r.reward.std);
         m.put(&teacher_row, task.name(), &r);
     }
     m.set_teacher(&teacher_row);
     timings.insert("eval_s".into(), t0.elapsed().as_secs_f64().into());
-    if a.robustness {
-        let t0 = Instant::now();
-        let procedural = Look::procedural();
-        let mut looks: Vec<(&str, &Look)> = Vec::new();
-        if a.assets.is_some() {
-            looks.push(("original", &look));
-        }
-        looks.push(("procedural", &procedural));
-        let mut entrants: Vec<robustness::Entrant> = Vec::new();
-        // --quick: the final student only, one episode per cell (CI checks the plumbing)
-        let first_stage = if a.quick { stages.len() - 1 } else { 0 };
-        for (i, s) in stages.iter().enumerate().skip(first_stage) {
-            let path = s.join("student.odm");
-            let name = stage_label(i).1;
-            let seed = a.seed;
-            entrants.push(robustness::Entrant {
-                name: name.clone(),
-                is_teacher: false,
-                build: Box::new(move |_| Ok(Box::new(RuntimePolicy::load(&path, Choice::Argmax, seed)?.named(name.clone())) as Box<dyn EvalPolicy>)),
-            });
-        }
-        let tt = &teachers;
+    Ok((m, teacher_row))
+}
+
+/// --robustness: the students and the teachers under the robustness conditions (looks and
+/// held-out perturbations) into OUT/robustness.{json,md,png}; prints the final student's
+/// table and whether it meets the targets.
+fn robustness_table(run: &Run, stages: &[PathBuf], teacher_row: &str, timings: &mut Timings) -> Result<()> {
+    let a = run.a;
+    let t0 = Instant::now();
+    let procedural = Look::procedural();
+    let mut looks: Vec<(&str, &Look)> = Vec::new();
+    if a.assets.is_some() {
+        looks.push(("original", &run.look));
+    }
+    looks.push(("procedural", &procedural));
+    let mut entrants: Vec<robustness::Entrant> = Vec::new();
+    // --quick: the final student only, one episode per cell (CI checks the plumbing)
+    let first_stage = if a.quick { stages.len() - 1 } else { 0 };
+    for (i, s) in stages.iter().enumerate().skip(first_stage) {
+        let path = s.join("student.odm");
+        let name = run.stage_label(i).1;
         let seed = a.seed;
         entrants.push(robustness::Entrant {
-            name: teacher_row.clone(),
-            is_teacher: true,
-            build: Box::new(move |task| Ok(Box::new(TeacherPolicy::new(tt.get(task).build(task)?, Choice::Argmax, seed)) as Box<dyn EvalPolicy>)),
+            name: name.clone(),
+            is_teacher: false,
+            build: Box::new(move |_| Ok(Box::new(RuntimePolicy::load(&path, Choice::Argmax, seed)?.named(name.clone())) as Box<dyn EvalPolicy>)),
         });
-        let episodes = if a.quick { 1 } else { sz.eval_episodes };
-        let mut r = robustness::run(&mut entrants, &looks, &tasks, episodes, eval_seed, a.size)?;
-        r.meta.insert("pipeline_out".into(), a.out.display().to_string().into());
-        r.meta.insert("assets".into(), a.assets.as_ref().map(|p| p.display().to_string()).into());
-        r.write(&a.out)?;
-        let last = stage_label(stages.len() - 1).1;
-        println!("\nrobustness of the final student:\n{}", r.to_markdown(&last));
-        println!(
-            "final student: targets (original ≥ 95 %, procedural ≥ 90 %, middle perturbation levels ≥ 80 % of the teacher) {}",
-            if r.meets_targets(&last) { "met" } else { "NOT met" }
-        );
-        timings.insert("robustness_s".into(), t0.elapsed().as_secs_f64().into());
     }
-    timings.insert("total_s".into(), t_all.elapsed().as_secs_f64().into());
-    m.meta
-        .insert("episodes_per_task".into(), sz.episodes.into());
+    let tt = &run.teachers;
+    let seed = a.seed;
+    entrants.push(robustness::Entrant {
+        name: teacher_row.to_string(),
+        is_teacher: true,
+        build: Box::new(move |task| Ok(Box::new(TeacherPolicy::new(tt.get(task).build(task)?, Choice::Argmax, seed)) as Box<dyn EvalPolicy>)),
+    });
+    let episodes = if a.quick { 1 } else { run.sz.eval_episodes };
+    let mut r = robustness::run(&mut entrants, &looks, &run.tasks, episodes, run.eval_seed, a.size)?;
+    r.meta.insert("pipeline_out".into(), a.out.display().to_string().into());
+    r.meta.insert("assets".into(), a.assets.as_ref().map(|p| p.display().to_string()).into());
+    r.write(&a.out)?;
+    let last = run.stage_label(stages.len() - 1).1;
+    println!("\nrobustness of the final student:\n{}", r.to_markdown(&last));
+    println!(
+        "final student: targets (original ≥ 95 %, procedural ≥ 90 %, middle perturbation levels ≥ 80 % of the teacher) {}",
+        if r.meets_targets(&last) { "met" } else { "NOT met" }
+    );
+    timings.insert("robustness_s".into(), t0.elapsed().as_secs_f64().into());
+    Ok(())
+}
+
+/// How the matrix was made, into its meta (forgetting.json): sizes, seeds, sampling, loss,
+/// teachers, look, machine and timings, enough to tell two runs apart and rerun one.
+fn describe_run(m: &mut Matrix, run: &Run, timings: Timings) {
+    let (a, sz) = (run.a, &run.sz);
+    let names = |ts: &[Task]| ts.iter().map(|t| t.name()).collect::<Vec<_>>().join(",");
+    m.meta.insert("episodes_per_task".into(), sz.episodes.into());
     m.meta.insert("epochs".into(), sz.epochs.into());
     m.meta.insert("early_epochs".into(), sz.early_epochs.into());
-    m.meta
-        .insert("eval_episodes".into(), sz.eval_episodes.into());
+    m.meta.insert("eval_episodes".into(), sz.eval_episodes.into());
     m.meta.insert("seed".into(), a.seed.into());
     m.meta.insert("size".into(), a.size.into());
     m.meta.insert("sampling".into(), a.sampling.clone().into());
     m.meta.insert("walker_episodes".into(), a.walker_episodes.into());
-    m.meta.insert(
-        "walker_tasks".into(),
-        a.walker_tasks.iter().map(|t| t.name()).collect::<Vec<_>>().join(",").into(),
-    );
+    m.meta.insert("walker_tasks".into(), names(&a.walker_tasks).into());
     m.meta.insert(
         "dagger".into(),
         (a.dagger_episodes > 0)
             .then(|| {
                 serde_json::json!({
-                    "tasks": a.dagger_tasks.iter().map(|t| t.name()).collect::<Vec<_>>().join(","),
+                    "tasks": names(&a.dagger_tasks),
                     "episodes": a.dagger_episodes,
                     "epochs": a.dagger_epochs,
                 })
@@ -818,55 +917,55 @@ pub fn pipeline(a: &PipelineArgs) -> Result<()> {
     );
     m.meta.insert("loss".into(), a.loss.clone().into());
     m.meta.insert("norm".into(), a.norm.clone().into());
-    m.meta.insert("randomization".into(), randomization.map(|r| r.to_json()).into());
-    m.meta.insert("eval_seed".into(), eval_seed.into());
+    m.meta.insert("randomization".into(), run.randomization.map(|r| r.to_json()).into());
+    m.meta.insert("eval_seed".into(), run.eval_seed.into());
     m.meta.insert(
         "training_episode_seeds".into(),
-        training_seeds.iter().map(|(lo, hi)| format!("{lo}..{hi}")).collect::<Vec<_>>().into(),
+        run.training_seeds.iter().map(|(lo, hi)| format!("{lo}..{hi}")).collect::<Vec<_>>().into(),
     );
     m.meta.insert("machine".into(), crate::machine::describe().into());
     m.meta.insert(
         "teachers".into(),
-        tasks
+        run.tasks
             .iter()
-            .map(|t| (t.name().to_string(), teachers.get(*t).to_string().into()))
+            .map(|t| (t.name().to_string(), run.teachers.get(*t).to_string().into()))
             .collect::<serde_json::Map<_, _>>()
             .into(),
     );
-    m.meta.insert(
-        "look".into(),
-        a.assets
-            .as_ref()
-            .map(|p| p.display().to_string())
-            .unwrap_or_else(|| "procedural".into())
-            .into(),
-    );
+    let look = a.assets.as_ref().map(|p| p.display().to_string()).unwrap_or_else(|| "procedural".into());
+    m.meta.insert("look".into(), look.into());
     m.meta.insert("timings".into(), timings.into());
-    let json_path = a.out.join("forgetting.json");
+}
+
+/// Writes OUT/forgetting.{json,md} and the bar chart forgetting.png (drawn by the Python
+/// side, which has matplotlib), then prints the markdown table.
+fn write_report(run: &Run, m: &Matrix) -> Result<()> {
+    let out = &run.a.out;
+    let json_path = out.join("forgetting.json");
     std::fs::write(&json_path, serde_json::to_string_pretty(&m.to_json())?)
         .with_context(|| format!("writing {}", json_path.display()))?;
     let md = m.to_markdown();
-    std::fs::write(a.out.join("forgetting.md"), &md)?;
-    let mut c = Command::new(&py);
+    std::fs::write(out.join("forgetting.md"), &md)?;
+    let mut c = Command::new(&run.py);
     c.args(["-m", "omnidrive.distill", "bars"])
         .arg(&json_path)
         .arg("-o")
-        .arg(a.out.join("forgetting.png"));
+        .arg(out.join("forgetting.png"));
     run_cmd(c, "bar chart (python -m omnidrive.distill bars)")?;
     println!("\n{md}");
-    if a.quick {
-        sanity(&a.out, &stages, &m, sz.eval_episodes)?;
-        if a.robustness {
-            for f in ["robustness.json", "robustness.md", "robustness.png"] {
-                ensure!(a.out.join(f).exists(), "sanity: {} missing", a.out.join(f).display());
-            }
+    Ok(())
+}
+
+/// --quick's promise to CI: every output present and sane ([`sanity`]), the robustness
+/// files too when asked for.
+fn quick_checks(run: &Run, stages: &[PathBuf], m: &Matrix) -> Result<()> {
+    let out = &run.a.out;
+    sanity(out, stages, m, run.sz.eval_episodes)?;
+    if run.a.robustness {
+        for f in ["robustness.json", "robustness.md", "robustness.png"] {
+            ensure!(out.join(f).exists(), "sanity: {} missing", out.join(f).display());
         }
-        println!("pipeline --quick: all outputs present and sane");
     }
-    println!(
-        "pipeline: done in {:.0} s; results in {}",
-        t_all.elapsed().as_secs_f64(),
-        a.out.display()
-    );
+    println!("pipeline --quick: all outputs present and sane");
     Ok(())
 }

@@ -458,12 +458,8 @@ fn teleop_keys_drive_from_single_keys_in_a_terminal() {
     use std::io::Write;
     use std::process::Stdio;
     if Command::new("script").arg("--version").output().is_err() {
-        // a failure under CI=true (`.ci/run` sets it; Debian's bsdutils has `script`)
-        assert!(
-            std::env::var("CI").as_deref() != Ok("true"),
-            "CI=true but util-linux `script` is not installed: the pseudo-terminal check cannot run"
-        );
-        eprintln!("NOT RUN: util-linux `script` not installed (no pseudo-terminal helper)");
+        // cheap to check, and Debian's bsdutils has `script`: a failure under CI=true
+        common::skip_or_fail("util-linux `script` is not installed (the pseudo-terminal helper)");
         return;
     }
     let dir = common::tmpdir("cli-keys");

@@ -20,7 +20,7 @@ use omnidrive_sim::dataset::SamplingMode;
 use omnidrive_sim::{Look, Task};
 
 use super::record::{Recording, record};
-use super::{Choice, RuntimePolicy, TaskTeachers, compile_stage, distill_command, run_cmd};
+use super::{Choice, RuntimePolicy, TaskTeachers, compile_stage, dataset_dir, distill_command, run_cmd};
 
 /// Base episode seed of task `index`'s DAgger dataset (the on-policy sets use
 /// 1000·(i+1)·(seed+1), the walker sets 7000·(i+1)·(seed+1)).
@@ -69,12 +69,8 @@ pub fn run(r: &Round) -> Result<Outcome> {
     let mut datasets = Vec::new();
     for task in r.dagger_tasks {
         let index = r.tasks.iter().position(|t| t == task).unwrap_or(r.tasks.len());
-        let ds = r
-            .out
-            .join("datasets")
-            .join(format!("omnirobot_{}_dagger", task.name().to_ascii_lowercase()));
         let rec = Recording {
-            dir: ds,
+            dir: dataset_dir(r.out, *task, "_dagger"),
             task: *task,
             episodes: r.episodes,
             seed: episode_seed_base(index, r.seed),

@@ -21,3 +21,14 @@ pub fn write_config(dir: &Path, w: u16, h: u16) -> PathBuf {
     std::fs::write(&p, text).unwrap();
     p
 }
+
+/// A test whose resource is missing says so instead of passing quietly: under `CI=true`
+/// (`.ci/run` sets it; CI's machine is set up to have every resource) this panics with
+/// `why`, elsewhere it prints `SKIPPED: why` to stderr and the caller returns.
+pub fn skip_or_fail(why: &str) {
+    assert!(
+        std::env::var("CI").as_deref() != Ok("true"),
+        "CI=true but {why}: this test must run in CI"
+    );
+    eprintln!("SKIPPED: {why}");
+}
