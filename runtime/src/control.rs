@@ -57,9 +57,9 @@ use omnidrive_wheel_control::time::{Clock, Duration, Instant};
 use omnidrive_wheel_control::protocol::firmware::{
     self, ActionProbs, FwMessage, Mode, ModelInfo, Status, StatusFlags, TimeSync,
 };
+use omnidrive_wheel_control::bus_fault::BusFaultKind;
 use omnidrive_wheel_control::supervisor::{
     self, FrameBuf, FrameSink, Inbound, MAX_FRAMES_PER_TICK, State, Supervisor, SupervisorConfig,
-    CommsError,
 };
 
 /// Telemetry frames one tick can add after the supervisor's frames (probs, status,
@@ -381,9 +381,10 @@ impl<P: Policy> ControlLoop<P> {
         self.counters.overruns = self.counters.overruns.saturating_add(1);
     }
 
-    /// Reports a transmit failure or bus-off: the supervisor latches a comms fault.
-    pub fn on_comms_error(&mut self, now: Instant, err: CommsError) {
-        self.sup.on_comms_error(now, err);
+    /// Reports a CAN failure (bus-off, a failed write or read): the supervisor latches a
+    /// comms fault.
+    pub fn on_bus_fault(&mut self, now: Instant, kind: BusFaultKind) {
+        self.sup.on_bus_fault(now, kind);
     }
 
     /// Reports a lockstep clock problem: the supervisor latches Fault(Clock) and the

@@ -14,5 +14,6 @@ pub mod motion;
 pub mod cansimple;
 pub mod odrive_endpoints;
 pub mod protocol;
+pub mod bus_fault;
 pub mod supervisor;
 pub mod time;

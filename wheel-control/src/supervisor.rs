@@ -60,7 +60,7 @@
 //! | axis error bit `ESTOP_REQUESTED` (0x02000000) | on the frame | EStop(Axis) |
 //! | CANSimple `Estop` from any node 0..=7 (any state, any DLC, RTR too) | on the frame | EStop(Bus) |
 //! | host `Fw_Estop` (any DLC, RTR too) / [`Supervisor::estop`] (any state) | immediately | EStop(Host) |
-//! | write/read error, bus-off ([`Supervisor::on_comms_error`]) | immediately | Fault(Comms) |
+//! | write/read error, bus-off ([`Supervisor::on_bus_fault`], [`BusFaultKind`]) | immediately | Fault(Comms) |
 //! | lockstep clock lost / jumped / stalled ([`Supervisor::on_clock_fault`]) | immediately | Fault(Clock) |
 //!
 //! Frames that fail to decode, or come from a node id 0..=7 that is not configured,
@@ -76,6 +76,8 @@ pub mod watchdog_setup;
 use core::fmt;
 
 use embedded_can::Frame;
+
+use crate::bus_fault::BusFaultKind;
 
 pub use config::{ConfigError, HEARTBEAT_LOSS_PERIODS, SupervisorConfig};
 pub use sink::{FrameBuf, FrameSink, SinkFull};
@@ -186,8 +188,8 @@ pub enum Fault {
         /// What went wrong.
         problem: SetupProblem,
     },
-    /// The caller reported a transmit failure.
-    Comms(CommsError),
+    /// The caller reported a CAN failure (bus-off, write or read failed).
+    Comms(BusFaultKind),
     /// The caller reported a lockstep clock problem.
     Clock(ClockFault),
 }
@@ -303,19 +305,6 @@ impl State {
     }
 }
 
-/// A CAN failure reported by the caller's driver: the supervisor cannot trust the bus
-/// in either direction after one, so each latches Fault(Comms).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum CommsError {
-    /// The controller went bus-off.
-    BusOff,
-    /// A write failed (queue full, interface down, ...).
-    WriteFailed,
-    /// A read failed (socket error, interface gone): heartbeats and commands can no longer
-    /// arrive.
-    ReadFailed,
-}
-
 /// Ignored received frames, one counter per reason, plus transmit-side counts.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct RxCounters {
@@ -374,7 +363,7 @@ pub struct EventCounters {
     pub tx_frames: u32,
     /// Frames that did not fit the sink.
     pub tx_dropped: u32,
-    /// CAN failures (write, read, bus-off) reported through `on_comms_error`.
+    /// CAN failures (write, read, bus-off) reported through `on_bus_fault`.
     pub tx_errors: u32,
     /// `now` values smaller than an earlier one (clamped).
     pub time_backwards: u32,
@@ -780,12 +769,13 @@ impl Supervisor {
         }
     }
 
-    /// Reports a transmit failure or bus-off from the CAN driver: latches
+    /// Reports a CAN failure from the driver (bus-off, a failed write or read; the
+    /// driver's error maps to a [`BusFaultKind`] with its `kind()`): latches
     /// Fault(Comms) (an e-stop stays an e-stop) and retries the stop burst.
-    pub fn on_comms_error(&mut self, now: Instant, err: CommsError) {
+    pub fn on_bus_fault(&mut self, now: Instant, kind: BusFaultKind) {
         self.clock(now);
         self.ev.tx_errors = self.ev.tx_errors.saturating_add(1);
-        self.latch(State::Fault(Fault::Comms(err)));
+        self.latch(State::Fault(Fault::Comms(kind)));
     }
 
     /// Reports a lockstep clock problem (the caller owns the clock): latches

@@ -12,10 +12,11 @@ use omnidrive_wheel_control::odrive_endpoints::{EndpointIds, EndpointTable, ODRI
 use omnidrive_wheel_control::protocol::firmware::{self, FaultKind, FwMessage, FwState};
 use omnidrive_wheel_control::protocol::{CanFrame, Rejection};
 use omnidrive_wheel_control::time::Instant;
+use omnidrive_wheel_control::bus_fault::BusFaultKind;
 use omnidrive_wheel_control::supervisor::{
     Awaiting, ClockFault, CommandError, ConfigError, EStopSource, Fault, FrameBuf, Inbound,
     MAX_FRAMES_PER_TICK, SetpointError, SetupDone, SetupProblem, State, Supervisor,
-    SupervisorConfig, TickBuf, TickError, CommsError,
+    SupervisorConfig, TickBuf, TickError,
 };
 
 const TICK_US: u64 = 10_000; // 100 Hz control tick
@@ -555,7 +556,7 @@ fn a_slow_node_stops_at_once_and_the_next_arm_succeeds() {
     // Node 4 now takes 0.5 s per Set_Axis_State other than IDLE and queues requests.
     *rig.axes.faults_mut(1) = NodeFaults { state_change_us: 500_000, ..NodeFaults::default() };
     let t = rig.now;
-    rig.sup.on_comms_error(at(rig.now), CommsError::BusOff);
+    rig.sup.on_bus_fault(at(rig.now), BusFaultKind::BusOff);
     rig.step();
     // IDLE is never slow on an ODrive: the burst alone stops it, in the next tick.
     assert!(!rig.axes.axis(1).closed_loop(), "the slow node reached IDLE");
@@ -644,12 +645,33 @@ fn non_finite_and_too_fast_setpoints_are_rejected_and_zeroed() {
     assert_eq!(rig.setpoints(), [0.0; 3]);
 }
 
+/// Every bus fault kind latches Fault(Comms) with that kind; on the wire they are all
+/// the one fault code (Comms, node 0), and the text names the kind.
+#[test]
+fn every_bus_fault_kind_latches_the_comms_fault_code() {
+    for (kind, text) in [
+        (BusFaultKind::BusOff, "CAN comms fault: BusOff"),
+        (BusFaultKind::WriteFailed, "CAN comms fault: WriteFailed"),
+        (BusFaultKind::ReadFailed, "CAN comms fault: ReadFailed"),
+    ] {
+        let mut rig = Rig::new();
+        rig.arm_and_run();
+        rig.sup.on_bus_fault(at(rig.now), kind);
+        let state = rig.sup.state();
+        assert_eq!(state, State::Fault(Fault::Comms(kind)));
+        assert_eq!(state.wire_state(), FwState::Fault);
+        assert_eq!(state.fault_code().kind, FaultKind::Comms);
+        assert_eq!(state.fault_code().node, 0);
+        assert_eq!(Fault::Comms(kind).to_string(), text);
+    }
+}
+
 #[test]
 fn comms_error_latches_fault_and_small_sink_retries_stop() {
     let mut rig = Rig::new();
     rig.arm_and_run();
-    rig.sup.on_comms_error(at(rig.now), CommsError::BusOff);
-    assert_eq!(rig.sup.state(), State::Fault(Fault::Comms(CommsError::BusOff)));
+    rig.sup.on_bus_fault(at(rig.now), BusFaultKind::BusOff);
+    assert_eq!(rig.sup.state(), State::Fault(Fault::Comms(BusFaultKind::BusOff)));
     // A sink with room for only 2 frames: the burst does not fit, is reported,
     // and retried on the next tick with a proper buffer.
     let mut small: FrameBuf<CanFrame, 2> = FrameBuf::new();

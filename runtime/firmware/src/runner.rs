@@ -29,9 +29,10 @@ use std::time::Duration;
 use omnidrive_runtime::control::{
     CameraFrame, ControlLoop, OutFrames, Policy, TickInput, TickReport,
 };
+use omnidrive_wheel_control::bus_fault::BusOp;
 use omnidrive_wheel_control::protocol::firmware::{self, FwMessage};
 use omnidrive_wheel_control::protocol::{CanFrame, ids};
-use omnidrive_wheel_control::supervisor::{ClockFault, Inbound, State, CommsError};
+use omnidrive_wheel_control::supervisor::{ClockFault, Inbound, State};
 use omnidrive_wheel_control::time::{self, Clock, Instant};
 
 use crate::clock::{LockstepClock, LockstepGuard, MonotonicClock, SyncRefused};
@@ -337,13 +338,8 @@ impl<T: Transport, F: FrameSource, P: Policy, C: Clock> Runner<T, F, P, C> {
             }
             RxEvent::BusError(e) => {
                 self.stats.bus_errors += 1;
-                if e.is_fault() {
-                    let err = if e == crate::transport::BusError::BusOff {
-                        CommsError::BusOff
-                    } else {
-                        CommsError::WriteFailed
-                    };
-                    self.control.on_comms_error(now, err);
+                if let Some(kind) = e.kind() {
+                    self.control.on_bus_fault(now, kind);
                     tracing::error!(?e, "CAN bus error: comms fault latched");
                 }
             }
@@ -351,21 +347,22 @@ impl<T: Transport, F: FrameSource, P: Policy, C: Clock> Runner<T, F, P, C> {
     }
 
     fn send_all(&mut self, now: Instant, out: &OutFrames) {
-        let mut failed = false;
+        // The first failure's kind; the supervisor hears of a failed tick once.
+        let mut failed = None;
         for f in out.iter() {
             match self.transport.send(f) {
                 Ok(()) => self.stats.tx_frames += 1,
                 Err(e) => {
                     self.stats.tx_errors += 1;
-                    if !failed {
+                    if failed.is_none() {
                         tracing::error!(error = %e, "CAN write failed: comms fault latched");
+                        failed = Some(e.kind(BusOp::Write));
                     }
-                    failed = true;
                 }
             }
         }
-        if failed {
-            self.control.on_comms_error(now, CommsError::WriteFailed);
+        if let Some(kind) = failed {
+            self.control.on_bus_fault(now, kind);
         }
     }
 
@@ -423,7 +420,7 @@ impl<T: Transport, F: FrameSource, P: Policy, C: Clock> Runner<T, F, P, C> {
         if self.stats.rx_errors.is_power_of_two() {
             tracing::error!(error = %e, count = self.stats.rx_errors, "CAN receive failed");
         }
-        self.control.on_comms_error(now, CommsError::ReadFailed);
+        self.control.on_bus_fault(now, e.kind(BusOp::Read));
         // Do not spin on a dead interface.
         std::thread::sleep(pause);
     }
@@ -634,7 +631,7 @@ impl<T: Transport, F: FrameSource, P: Policy, C: Clock> Runner<T, F, P, C> {
                 Err(e) => {
                     self.stats.tx_errors += 1;
                     tracing::error!(error = %e, "CAN write failed: comms fault latched");
-                    self.control.on_comms_error(now, CommsError::WriteFailed);
+                    self.control.on_bus_fault(now, e.kind(BusOp::Write));
                 }
             }
         }

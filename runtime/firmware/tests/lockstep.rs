@@ -7,8 +7,9 @@ mod common;
 use common::set_input_vels;
 use common::{CAM, Rig, colour_model, solid};
 use omnidrive_firmware::transport::BusError;
+use omnidrive_wheel_control::bus_fault::BusFaultKind;
 use omnidrive_wheel_control::kinematics::MotorVelocities;
-use omnidrive_wheel_control::supervisor::{Fault, State, CommsError};
+use omnidrive_wheel_control::supervisor::{Fault, State};
 
 fn three_vels(out: &[omnidrive_wheel_control::protocol::CanFrame]) -> [f32; 3] {
     let v: Vec<(u8, f32)> = set_input_vels(out.iter()).collect();
@@ -119,7 +120,7 @@ fn bus_off_and_write_errors_latch_a_comms_fault_and_stop() {
     let mut rig = driving_rig(&blob, &px);
     rig.bus.inject_bus_error(BusError::BusOff);
     let r = rig.step(Some(&px));
-    assert_eq!(r.state, State::Fault(Fault::Comms(CommsError::BusOff)));
+    assert_eq!(r.state, State::Fault(Fault::Comms(BusFaultKind::BusOff)));
     assert!(set_input_vels(rig.out.iter()).all(|(_, v)| v == 0.0));
     assert!((0..3).all(|i| rig.nodes.axis(i).setpoint == 0.0 && !rig.nodes.axis(i).closed_loop()));
     assert_eq!(rig.runner.stats().bus_errors, 1);
@@ -132,7 +133,36 @@ fn bus_off_and_write_errors_latch_a_comms_fault_and_stop() {
     rig.runner.transport_mut().set_tx_fault(false);
     assert!(rig.runner.stats().tx_errors > 0);
     let r = rig.step(Some(&px));
-    assert_eq!(r.state, State::Fault(Fault::Comms(CommsError::WriteFailed)));
+    assert_eq!(
+        r.state,
+        State::Fault(Fault::Comms(BusFaultKind::WriteFailed))
+    );
+    assert!(set_input_vels(rig.out.iter()).all(|(_, v)| v == 0.0));
+}
+
+/// The runner acts on an error frame's `kind()`: warnings and restarts are counted and
+/// leave it driving; no-ack is a write fault.
+#[test]
+fn error_frames_latch_by_their_kind() {
+    let blob = colour_model();
+    let px = solid(CAM.0 as usize, CAM.1 as usize, [255, 0, 0]);
+    let mut rig = driving_rig(&blob, &px);
+    for e in [
+        BusError::Controller(0x10),
+        BusError::Other(0x8),
+        BusError::Restarted,
+    ] {
+        rig.bus.inject_bus_error(e);
+        let r = rig.step(Some(&px));
+        assert_eq!(r.state, State::Running, "{e:?}");
+    }
+    assert_eq!(rig.runner.stats().bus_errors, 3);
+    rig.bus.inject_bus_error(BusError::NoAck);
+    let r = rig.step(Some(&px));
+    assert_eq!(
+        r.state,
+        State::Fault(Fault::Comms(BusFaultKind::WriteFailed))
+    );
     assert!(set_input_vels(rig.out.iter()).all(|(_, v)| v == 0.0));
 }
 
@@ -156,13 +186,13 @@ fn a_failing_receive_latches_a_comms_read_fault_and_stops() {
     assert!(r.is_none(), "no sync, no tick: {r:?}");
     assert_eq!(
         rig.runner.control.supervisor().state(),
-        State::Fault(Fault::Comms(CommsError::ReadFailed)),
+        State::Fault(Fault::Comms(BusFaultKind::ReadFailed)),
         "a receive failure is a read fault, not a write fault"
     );
     rig.runner.transport_mut().set_rx_fault(false);
     assert!(rig.runner.stats().rx_errors > 0);
     let r = rig.step(Some(&px));
-    assert_eq!(r.state, State::Fault(Fault::Comms(CommsError::ReadFailed)));
+    assert_eq!(r.state, State::Fault(Fault::Comms(BusFaultKind::ReadFailed)));
     assert!(set_input_vels(rig.out.iter()).all(|(_, v)| v == 0.0));
 }
 

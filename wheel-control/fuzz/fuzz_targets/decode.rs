@@ -14,8 +14,8 @@ use omnidrive_wheel_control::cansimple::{self, AxisState, Message};
 use omnidrive_wheel_control::protocol::{self, BusMessage, CanFrame, firmware};
 use omnidrive_wheel_control::supervisor::{
     EStopSource, FrameBuf, MAX_FRAMES_PER_TICK, State, Supervisor, SupervisorConfig, TickBuf,
-    CommsError,
 };
+use omnidrive_wheel_control::bus_fault::BusFaultKind;
 
 fn frame_from(bytes: &[u8]) -> Option<CanFrame> {
     // [flags, id0, id1, id2, id3, dlc, data0..8]
@@ -146,7 +146,7 @@ fuzz_target!(|data: &[u8]| {
             6 => sup.disarm(Instant::from_micros(now)),
             _ => match op >> 6 {
                 0 => sup.estop(Instant::from_micros(now), EStopSource::Host),
-                1 => sup.on_comms_error(Instant::from_micros(now), CommsError::BusOff),
+                1 => sup.on_bus_fault(Instant::from_micros(now), BusFaultKind::BusOff),
                 2 => now = now.saturating_sub(5_000), // clocks that jump back
                 _ => {
                     let mut tiny: FrameBuf<CanFrame, 1> = FrameBuf::new();

@@ -1,6 +1,7 @@
 //! The CAN bus as the firmware sees it: receive one event with a timeout, send one
 //! frame. Every failure is a value ([`TransportError`] or [`RxEvent::BusError`]) that the
-//! main loop turns into a comms fault; nothing here panics on bus trouble.
+//! main loop turns into a comms fault through its `kind()`, a [`BusFaultKind`]; nothing
+//! here panics on bus trouble.
 //!
 //! * [`socketcan::SocketCanTransport`] — Linux SocketCAN (`vcan0`, `can0`);
 //! * [`inproc::InProcessBus`] — a broadcast bus inside one process (demo, tests), with
@@ -16,6 +17,7 @@ pub mod socketcan;
 use std::os::fd::RawFd;
 use std::time::Duration;
 
+use omnidrive_wheel_control::bus_fault::{BusFaultKind, BusOp};
 use omnidrive_wheel_control::protocol::CanFrame;
 use thiserror::Error;
 
@@ -35,9 +37,21 @@ pub enum BusError {
 }
 
 impl BusError {
-    /// Whether the firmware must treat this as a comms fault (stop, latch).
+    /// What this error frame means for the supervisor: `None` for the ones it does not
+    /// act on (controller warnings, other classes, restarted). No-ack means our frames do
+    /// not get onto the bus, a write failure.
+    pub fn kind(&self) -> Option<BusFaultKind> {
+        match self {
+            BusError::BusOff => Some(BusFaultKind::BusOff),
+            BusError::NoAck => Some(BusFaultKind::WriteFailed),
+            BusError::Controller(_) | BusError::Other(_) | BusError::Restarted => None,
+        }
+    }
+
+    /// Whether the firmware must treat this as a comms fault (stop, latch): it has a
+    /// [`BusError::kind`].
     pub fn is_fault(&self) -> bool {
-        matches!(self, BusError::BusOff | BusError::NoAck)
+        self.kind().is_some()
     }
 }
 
@@ -77,6 +91,21 @@ pub enum TransportError {
     Io(#[from] std::io::Error),
 }
 
+impl TransportError {
+    /// What this error means for the supervisor, given the operation that returned it
+    /// ([`Transport::recv`] = [`BusOp::Read`], [`Transport::send`] = [`BusOp::Write`]):
+    /// every variant is a failure of that direction.
+    pub fn kind(&self, op: BusOp) -> BusFaultKind {
+        match self {
+            TransportError::TxQueueFull
+            | TransportError::Interface { .. }
+            | TransportError::NoAfCan
+            | TransportError::Closed
+            | TransportError::Io(_) => BusFaultKind::failed(op),
+        }
+    }
+}
+
 /// A CAN bus endpoint.
 pub trait Transport {
     /// Waits up to `timeout` for one frame or bus error. `Ok(None)` = timeout. A zero
@@ -102,5 +131,45 @@ impl<T: Transport + ?Sized> Transport for Box<T> {
     }
     fn ready_fd(&self) -> Option<RawFd> {
         (**self).ready_fd()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bus_error_kinds() {
+        for (e, kind) in [
+            (BusError::BusOff, Some(BusFaultKind::BusOff)),
+            (BusError::NoAck, Some(BusFaultKind::WriteFailed)),
+            (BusError::Controller(0x10), None),
+            (BusError::Controller(0), None),
+            (BusError::Other(0x0000_0008), None),
+            (BusError::Restarted, None),
+        ] {
+            assert_eq!(e.kind(), kind, "{e:?}");
+            assert_eq!(e.is_fault(), kind.is_some(), "{e:?}");
+        }
+    }
+
+    #[test]
+    fn transport_error_kinds_follow_the_operation() {
+        let all = || {
+            [
+                TransportError::TxQueueFull,
+                TransportError::Interface {
+                    iface: "can0".into(),
+                    reason: "down".into(),
+                },
+                TransportError::NoAfCan,
+                TransportError::Closed,
+                TransportError::Io(std::io::Error::from_raw_os_error(libc::ENETDOWN)),
+            ]
+        };
+        for e in all() {
+            assert_eq!(e.kind(BusOp::Read), BusFaultKind::ReadFailed, "{e:?}");
+            assert_eq!(e.kind(BusOp::Write), BusFaultKind::WriteFailed, "{e:?}");
+        }
     }
 }
