@@ -3,24 +3,17 @@
 
 mod common;
 
+use common::{omnidrive, text};
+
 use std::path::Path;
-use std::process::{Command, Output};
+use std::process::Command;
 
 use omnidrive_wheel_control::cansimple::{self, AxisState, Heartbeat, Message, NodeId};
 use omnidrive_wheel_control::protocol::CanFrame;
 use omnidrive_wheel_control::protocol::firmware::{self, FwMessage, Mode, TimeSync};
 use omnidrive_wheel_control::protocol::frame::{parse_candump_log_line, write_candump_log_line};
 
-fn omnidrive(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_omnidrive"))
-        .args(args)
-        .output()
-        .expect("run omnidrive")
-}
 
-fn text(b: &[u8]) -> String {
-    String::from_utf8_lossy(b).into_owned()
-}
 
 #[test]
 fn help_lists_the_operator_commands_with_examples() {

@@ -6,8 +6,9 @@
 
 mod common;
 
+use common::omnidrive;
+
 use std::path::Path;
-use std::process::Command;
 use std::sync::atomic::AtomicBool;
 
 use omnidrive_firmware::config::{ClockMode, Config};
@@ -114,12 +115,6 @@ fn make_recording(dir: &Path, cfg_path: &Path, blob: &[u8]) -> usize {
     moving
 }
 
-fn omnidrive(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_omnidrive"))
-        .args(args)
-        .output()
-        .expect("run omnidrive")
-}
 
 #[test]
 fn replay_is_bit_identical_and_reports_the_first_mutated_byte() {

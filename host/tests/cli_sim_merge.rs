@@ -6,19 +6,12 @@
 
 mod common;
 
+use common::{omnidrive, text};
+
 use std::path::Path;
-use std::process::{Command, Output};
+use std::process::Output;
 
-fn omnidrive(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_omnidrive"))
-        .args(args)
-        .output()
-        .expect("run omnidrive")
-}
 
-fn text(b: &[u8]) -> String {
-    String::from_utf8_lossy(b).into_owned()
-}
 
 /// `N rows` out of the CLI's summary line (`… 1 episodes, 251 rows, …`).
 fn rows_in(stdout: &str) -> usize {

@@ -10,6 +10,29 @@ use crate::render::Frame;
 use crate::runner::EpisodeSummary;
 use crate::task::{TC_RADIUS, Task};
 
+/// The chart every arena plot draws on (episode trajectories here, HIL episodes in
+/// `hil::report_png`): `title`, metres on both axes (±0.95 m), the arena's walls in black.
+/// Errors come back as text, for each caller's own error type.
+pub(crate) fn arena_chart<'a, 'b>(
+    root: &'a DrawingArea<BitMapBackend<'b>, plotters::coord::Shift>,
+    title: &str,
+) -> Result<ChartContext<'a, BitMapBackend<'b>, Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>>, String> {
+    let e = |e: &dyn std::fmt::Display| e.to_string();
+    let m = 0.95;
+    let mut chart = ChartBuilder::on(root)
+        .caption(title, ("sans-serif", 20))
+        .margin(10)
+        .x_label_area_size(30)
+        .y_label_area_size(40)
+        .build_cartesian_2d(-m..m, -m..m)
+        .map_err(|x| e(&x))?;
+    chart.configure_mesh().x_desc("x (m)").y_desc("y (m)").draw().map_err(|x| e(&x))?;
+    let (a, b) = (ARENA_MIN, ARENA_MAX);
+    let walls = vec![(a, a), (b, a), (b, b), (a, b), (a, a)];
+    chart.draw_series(LineSeries::new(walls, BLACK.stroke_width(2))).map_err(|x| e(&x))?;
+    Ok(chart)
+}
+
 fn perr(path: &Path, e: impl std::fmt::Display) -> SimError {
     SimError::Plot {
         path: path.into(),
@@ -31,27 +54,11 @@ pub fn trajectory_png(path: &Path, task: Task, ep: &EpisodeSummary) -> SimResult
         ep.steps,
         ep.bumps
     );
-    let m = 0.95;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 20))
-        .margin(10)
-        .x_label_area_size(30)
-        .y_label_area_size(40)
-        .build_cartesian_2d(-m..m, -m..m)
-        .map_err(|e| perr(path, e))?;
+    let mut chart = arena_chart(&root, &title).map_err(|e| perr(path, e))?;
+    let h = INIT_HALF;
+    let start_box = vec![(-h, -h), (h, -h), (h, h), (-h, h), (-h, -h)];
     chart
-        .configure_mesh()
-        .x_desc("x (m)")
-        .y_desc("y (m)")
-        .draw()
-        .map_err(|e| perr(path, e))?;
-    let boxed = |h: f64| vec![(-h, -h), (h, -h), (h, h), (-h, h), (-h, -h)];
-    chart
-        .draw_series(LineSeries::new(boxed(ARENA_MAX), BLACK.stroke_width(2)))
-        .map_err(|e| perr(path, e))?;
-    let _ = ARENA_MIN;
-    chart
-        .draw_series(LineSeries::new(boxed(INIT_HALF), RGBColor(180, 180, 180)))
+        .draw_series(LineSeries::new(start_box, RGBColor(180, 180, 180)))
         .map_err(|e| perr(path, e))?;
     if task == Task::Circle {
         let circ: Vec<(f64, f64)> = (0..=100)

@@ -4,6 +4,7 @@
 #![allow(dead_code)]
 
 use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
 
 #[path = "../../../runtime/firmware/tests/common/mod.rs"]
 pub mod fw;
@@ -31,4 +32,17 @@ pub fn skip_or_fail(why: &str) {
         "CI=true but {why}: this test must run in CI"
     );
     eprintln!("SKIPPED: {why}");
+}
+
+/// Runs the built `omnidrive` binary with `args` and waits for it.
+pub fn omnidrive(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_omnidrive"))
+        .args(args)
+        .output()
+        .expect("run omnidrive")
+}
+
+/// A process's output as text (lossy).
+pub fn text(b: &[u8]) -> String {
+    String::from_utf8_lossy(b).into_owned()
 }

@@ -7,7 +7,6 @@ use plotters::prelude::*;
 
 use super::episode::EpisodeResult;
 use super::failure::{HilError, HilResult};
-use crate::arena::{ARENA_MAX, ARENA_MIN};
 
 const COLOURS: [RGBColor; 6] = [BLUE, RED, GREEN, MAGENTA, CYAN, RGBColor(255, 140, 0)];
 
@@ -16,19 +15,7 @@ pub fn plot_trajectories(path: &Path, title: &str, eps: &[EpisodeResult]) -> Hil
     let err = |e: &dyn std::fmt::Display| HilError::Setup(format!("plot {}: {e}", path.display()));
     let root = BitMapBackend::new(path, (640, 640)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(&e))?;
-    let m = 0.95;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 20))
-        .margin(10)
-        .x_label_area_size(30)
-        .y_label_area_size(40)
-        .build_cartesian_2d(-m..m, -m..m)
-        .map_err(|e| err(&e))?;
-    chart.configure_mesh().x_desc("x (m)").y_desc("y (m)").draw().map_err(|e| err(&e))?;
-    let (a, b) = (ARENA_MIN, ARENA_MAX);
-    chart
-        .draw_series(std::iter::once(PathElement::new(vec![(a, a), (b, a), (b, b), (a, b), (a, a)], BLACK)))
-        .map_err(|e| err(&e))?;
+    let mut chart = crate::plot::arena_chart(&root, title).map_err(|e| err(&e))?;
     for (i, ep) in eps.iter().enumerate() {
         let c = COLOURS[i % COLOURS.len()];
         let pts: Vec<(f64, f64)> = ep.robot.iter().map(|p| (p.x, p.y)).collect();
