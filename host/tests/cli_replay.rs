@@ -16,12 +16,10 @@ use omnidrive_firmware::frame_header::{FrameHeader, PixelFormat};
 use omnidrive_firmware::frame_source::FrameMeta;
 use omnidrive_firmware::frame_source::replay::RecordingWriter;
 use omnidrive_firmware::frame_source::shared::shared_frames;
-use omnidrive_firmware::model::ModelPolicy;
 use omnidrive_firmware::runner::Runner;
 use omnidrive_firmware::transport::inproc::InProcessBus;
 use omnidrive_firmware::transport::log::LoggingTransport;
 use omnidrive_firmware::transport::{RxEvent, Transport};
-use omnidrive_runtime::control::ControlLoop;
 use omnidrive_wheel_control::cansimple::{self, Message};
 use omnidrive_wheel_control::protocol::CanFrame;
 use omnidrive_wheel_control::protocol::firmware::{self, FwMessage, TimeSync};
@@ -35,9 +33,7 @@ const TICK_US: u64 = 10_000;
 /// steps the robot around) and a SIGTERM-style shutdown; writes `run.log`, `frames/`.
 fn make_recording(dir: &Path, cfg_path: &Path, blob: &[u8]) -> usize {
     let cfg = Config::load(cfg_path).expect("config");
-    let (info, _) = omnidrive_firmware::model::verify(blob, Path::new("m"), CAM.0, CAM.1).unwrap();
-    let policy = ModelPolicy::new(blob).unwrap();
-    let control = ControlLoop::new(policy, cfg.control_config(Some(info))).unwrap();
+    let control = common::fw::model_loop(blob, &cfg, CAM);
     let bus = InProcessBus::new(512);
     let log = std::fs::File::create(dir.join("run.log")).unwrap();
     let fw = LoggingTransport::new(bus.endpoint(), log, "vcan0");

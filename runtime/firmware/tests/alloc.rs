@@ -109,18 +109,15 @@ fn zero_allocations_deciding_on_arrival() {
     use std::sync::atomic::{AtomicBool, Ordering};
     use omnidrive_firmware::config::{ClockMode, Config};
     use omnidrive_firmware::frame_source::shared::shared_frames;
-    use omnidrive_firmware::model::{ModelPolicy, verify};
     use omnidrive_firmware::runner::Runner;
     use omnidrive_firmware::transport::inproc::InProcessBus;
-    use omnidrive_runtime::control::ControlLoop;
     use omnidrive_wheel_control::supervisor::State;
 
     let blob = colour_model();
     let text = common::config_text("fake", "monotonic")
         .replacen("motion = \"step\"", "motion = \"velocity\"", 1);
     let cfg = Config::parse(&text, std::path::Path::new("/tmp/m.toml")).unwrap();
-    let (info, _) = verify(&blob, std::path::Path::new("m"), CAM.0, CAM.1).unwrap();
-    let control = ControlLoop::new(ModelPolicy::new(&blob).unwrap(), cfg.control_config(Some(info))).unwrap();
+    let control = common::model_loop(&blob, &cfg, CAM);
     let bus = InProcessBus::new(1024);
     let fw = bus.endpoint();
     let (camera, source) = shared_frames(CAM.0, CAM.1);

@@ -12,10 +12,8 @@ use std::time::{Duration, Instant};
 use common::{CAM, colour_model, config_text, solid};
 use omnidrive_firmware::config::{ClockMode, Config};
 use omnidrive_firmware::frame_source::shared::shared_frames;
-use omnidrive_firmware::model::{ModelPolicy, verify};
 use omnidrive_firmware::runner::Runner;
 use omnidrive_firmware::transport::inproc::InProcessBus;
-use omnidrive_runtime::control::ControlLoop;
 use omnidrive_wheel_control::supervisor::State;
 
 #[test]
@@ -24,12 +22,7 @@ fn real_time_ticks_arm_decide_and_measure_latency() {
     let text =
         config_text("fake", "monotonic").replacen("motion = \"step\"", "motion = \"velocity\"", 1);
     let cfg = Config::parse(&text, Path::new("/tmp/m.toml")).unwrap();
-    let (info, _) = verify(&blob, Path::new("m"), CAM.0, CAM.1).unwrap();
-    let control = ControlLoop::new(
-        ModelPolicy::new(&blob).unwrap(),
-        cfg.control_config(Some(info)),
-    )
-    .unwrap();
+    let control = common::model_loop(&blob, &cfg, CAM);
     let bus = InProcessBus::new(1024);
     let fw = bus.endpoint();
     let sim = bus.endpoint();
@@ -120,10 +113,8 @@ impl omnidrive_wheel_control::time::Clock for MovesPerRead {
 fn the_monotonic_schedule_runs_on_the_injected_clock() {
     let blob = colour_model();
     let cfg = Config::parse(&config_text("fake", "monotonic"), Path::new("/tmp/m.toml")).unwrap();
-    let (info, _) = verify(&blob, Path::new("m"), CAM.0, CAM.1).unwrap();
     for (step_us, overruns) in [(1_000, 0), (25_000, 19)] {
-        let control =
-            ControlLoop::new(ModelPolicy::new(&blob).unwrap(), cfg.control_config(Some(info))).unwrap();
+        let control = common::model_loop(&blob, &cfg, CAM);
         let bus = InProcessBus::new(64);
         let (_camera, source) = shared_frames(CAM.0, CAM.1);
         let clock = MovesPerRead { now: std::cell::Cell::new(0), step_us };

@@ -120,6 +120,16 @@ use omnidrive_runtime::control::{ControlLoop, TickReport};
 use omnidrive_wheel_control::protocol::CanFrame;
 use omnidrive_wheel_control::protocol::firmware::{self, FwMessage, TimeSync};
 
+/// The firmware's control loop on `blob` (verified for a `cam` = (width, height) camera)
+/// with `cfg`'s settings: what `omnidrive-firmware` builds at start-up, for the tests' own
+/// runners.
+pub fn model_loop<'m>(blob: &'m [u8], cfg: &Config, cam: (u16, u16)) -> ControlLoop<ModelPolicy<'m>> {
+    let (info, _) = omnidrive_firmware::model::verify(blob, Path::new("test"), cam.0, cam.1)
+        .expect("the test model verifies");
+    let policy = ModelPolicy::new(blob).expect("the test model loads");
+    ControlLoop::new(policy, cfg.control_config(Some(info))).expect("the test config is valid")
+}
+
 /// A simulator thread in real time for the monotonic-clock tests: sends `Fw_Arm`, serves
 /// ideal ODrive axes on nodes 0..=2 (heartbeats and encoders every 10 ms, answers to
 /// their frames) and publishes `frame` at 20 Hz from 300 ms on, until `done`. Returns
@@ -198,10 +208,7 @@ impl<'m> Rig<'m> {
             1,
         );
         let cfg = Config::parse(&text, Path::new("/tmp/rig.toml")).expect("rig config");
-        let (info, _) =
-            omnidrive_firmware::model::verify(blob, Path::new("rig"), CAM.0, CAM.1).expect("model");
-        let policy = ModelPolicy::new(blob).expect("policy");
-        let control = ControlLoop::new(policy, cfg.control_config(Some(info))).expect("control");
+        let control = model_loop(blob, &cfg, CAM);
         let bus = InProcessBus::new(256);
         let fw = bus.endpoint();
         let sim = bus.endpoint();
