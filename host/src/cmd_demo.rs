@@ -35,7 +35,7 @@ use omnidrive_sim::hil::report_png::plot_trajectories;
 use omnidrive_sim::hil::session::{run_tasks, sim_for};
 use omnidrive_sim::hil::{FirmwareSide, HilSim};
 use omnidrive_sim::teacher::Selection;
-use omnidrive_sim::{Frame, Look, RenderConfig, Renderer, Task};
+use omnidrive_sim::{Image, Look, RenderConfig, Renderer, Task};
 
 /// `omnidrive demo` arguments.
 #[derive(Args, Debug, Clone)]
@@ -235,7 +235,7 @@ pub fn demo(args: &DemoArgs) -> Result<()> {
         if args.assets.is_some() { format!("original look ({})", look.name) } else { "procedural look (--assets DIR for the original arena photo)".into() }
     );
     let mut renderer = Renderer::new(&look, RenderConfig::new(u32::from(cfg.frames.width), u32::from(cfg.frames.height)))?;
-    let mut frame = Frame { width: 0, height: 0, data: Vec::new() };
+    let mut frame = Image { width: 0, height: 0, data: Vec::new() };
     let results = match &args.can {
         None => {
             println!("firmware: in-process (Runner + ControlLoop on an in-process CAN bus), lockstep virtual time");

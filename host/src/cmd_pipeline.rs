@@ -44,7 +44,7 @@ use omnidrive_sim::dataset::SamplingMode;
 use omnidrive_sim::eval::{EvalPolicy, EvalReport, episode_seed, evaluate_with_effects};
 use omnidrive_sim::perturb::Perturbation;
 use omnidrive_sim::randomize::Randomization;
-use omnidrive_sim::render::FrameEffects;
+use omnidrive_sim::render::ImageEffects;
 use omnidrive_sim::{EnvConfig, Look, RenderConfig, Renderer, Task};
 
 pub use policy::{Choice, RuntimePolicy, TeacherPolicy};
@@ -123,7 +123,7 @@ fn run_eval(
     look: &Look,
     size: u32,
 ) -> Result<EvalReport> {
-    run_eval_with(policy, task, episodes, seed, look, size, &FrameEffects::NONE)
+    run_eval_with(policy, task, episodes, seed, look, size, &ImageEffects::NONE)
 }
 
 /// [`run_eval`] with camera effects on every frame.
@@ -134,7 +134,7 @@ fn run_eval_with(
     seed: u64,
     look: &Look,
     size: u32,
-    effects: &FrameEffects,
+    effects: &ImageEffects,
 ) -> Result<EvalReport> {
     let mut renderer = Renderer::new(look, RenderConfig::new(size, size))?;
     let pb = episode_bar(episodes, &format!("{} on {}", policy.name(), task.name()));
@@ -242,7 +242,7 @@ pub fn eval(a: &EvalArgs) -> Result<()> {
             "give exactly one of --model FILE.odm or --teacher oracle|random|walker|onnx:PATH"
         ),
     };
-    let effects = a.perturb.map_or(FrameEffects::NONE, |p| p.effects());
+    let effects = a.perturb.map_or(ImageEffects::NONE, |p| p.effects());
     let r = run_eval_with(policy.as_mut(), task, a.episodes, a.seed, &look, size, &effects)?;
     println!(
         "{}{} {}: {:.2} ± {:.2} over {} episodes (seed {}, min {:.1}, max {:.1})",

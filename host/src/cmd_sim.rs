@@ -22,7 +22,7 @@ use omnidrive_sim::plot::{contact_sheet, frame_strip_png, trajectory_png};
 use omnidrive_sim::perturb::{Perturbation, PerturbationKind};
 use omnidrive_sim::progress::Progress;
 use omnidrive_sim::randomize::Randomization;
-use omnidrive_sim::render::FrameEffects;
+use omnidrive_sim::render::ImageEffects;
 use omnidrive_sim::rng::SimRng;
 use omnidrive_sim::runner::run_episode;
 use omnidrive_sim::teacher::{self, Selection};
@@ -342,7 +342,7 @@ fn contact_sheets(look: &Look, name: &str, seed: u64, out: &std::path::Path) -> 
         for level in kind.levels() {
             let mut f = plain.new_frame();
             plain.render(&scene, &mut SimRng::from_seed(seed), &mut f);
-            let e: FrameEffects = Perturbation { kind, level }.effects();
+            let e: ImageEffects = Perturbation { kind, level }.effects();
             e.apply(&mut f, &mut SimRng::from_seed(seed))?;
             rows.push(f);
         }

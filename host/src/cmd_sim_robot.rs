@@ -28,7 +28,7 @@ use omnidrive_sim::hil::firmware::shutdown;
 use omnidrive_sim::hil::realtime::{CameraFeed, ServeOptions, WallPacer, serve};
 use omnidrive_sim::hil::session::sim_for;
 use omnidrive_sim::rng::SimRng;
-use omnidrive_sim::{Env, EnvConfig, Frame, Look, RenderConfig, Renderer, Task};
+use omnidrive_sim::{Env, EnvConfig, Image, Look, RenderConfig, Renderer, Task};
 
 use crate::cmd_demo::load_config;
 
@@ -106,7 +106,7 @@ pub fn robot(a: &RobotArgs) -> Result<()> {
         None => (u32::from(cfg.frames.width), u32::from(cfg.frames.height)),
     };
     let mut renderer = Renderer::new(&Look::procedural(), RenderConfig::new(w, h))?;
-    let mut frame = Frame { width: 0, height: 0, data: Vec::new() };
+    let mut frame = Image { width: 0, height: 0, data: Vec::new() };
     let mut sock;
     let mut feed = match &a.frames_socket {
         Some(p) => {

@@ -42,7 +42,7 @@ use crate::error::{SimError, SimResult};
 use crate::eval::EvalPolicy;
 use crate::image_env::{ImageEnv, ImageEnvConfig};
 use crate::npy_text::UnicodeArray;
-use crate::render::{Frame, Look, RenderConfig};
+use crate::render::{Image, Look, RenderConfig};
 use crate::randomize::Randomization;
 use crate::rng::SimRng;
 use crate::task::Task;
@@ -100,7 +100,7 @@ pub struct DatasetConfig {
     pub seed: u64,
     /// Sampling mode.
     pub mode: SamplingMode,
-    /// Frame size.
+    /// Image size.
     pub render: RenderConfig,
     /// Action selection of the teacher in on-policy mode.
     pub selection: Selection,
@@ -191,7 +191,7 @@ fn prepare_dir(dir: &Path) -> SimResult<()> {
     fs::create_dir_all(dir).map_err(|e| SimError::io(dir, e))
 }
 
-fn save_jpeg(frame: &Frame, path: &Path, quality: u8) -> SimResult<()> {
+fn save_jpeg(frame: &Image, path: &Path, quality: u8) -> SimResult<()> {
     let f = fs::File::create(path).map_err(|e| SimError::io(path, e))?;
     let mut enc = image::codecs::jpeg::JpegEncoder::new_with_quality(BufWriter::new(f), quality);
     enc.encode(
@@ -754,7 +754,7 @@ mod tests {
         fn name(&self) -> String {
             "backwards-test".into()
         }
-        fn act(&mut self, frame: &Frame, _env: &Env) -> Result<Action, String> {
+        fn act(&mut self, frame: &Image, _env: &Env) -> Result<Action, String> {
             assert_eq!((frame.width, frame.height), (16, 16), "the driver sees the dataset's frames");
             self.frames += 1;
             if Some(self.frames) == self.fail_at {

@@ -16,7 +16,7 @@ use crate::arena::Action;
 use crate::env::{Env, EnvConfig};
 use crate::error::SimError;
 use crate::env_scene::scene_of;
-use crate::render::{Frame, FrameEffects, Renderer};
+use crate::render::{Image, ImageEffects, Renderer};
 use crate::rng::SimRng;
 use crate::task::Task;
 
@@ -49,7 +49,7 @@ pub trait EvalPolicy {
     fn name(&self) -> String;
     /// Chooses the action for the current step. `frame` is the camera image of the current
     /// state at the evaluation's render size; `env` is the ground truth (teachers only).
-    fn act(&mut self, frame: &Frame, env: &Env) -> Result<Action, String>;
+    fn act(&mut self, frame: &Image, env: &Env) -> Result<Action, String>;
     /// Called at the start of each episode (policies with memory reset it here).
     fn reset(&mut self) {}
 }
@@ -121,14 +121,14 @@ pub struct EvalReport {
 
 /// Runs one episode of `cfg` with `seed`, rendering every state with `renderer` and then
 /// applying `effects` to the frame (a held-out camera perturbation, or
-/// [`FrameEffects::NONE`]). The effects draw from their own stream, so a perturbed and an
+/// [`ImageEffects::NONE`]). The effects draw from their own stream, so a perturbed and an
 /// unperturbed evaluation of the same seed start from the same states and scenes.
 pub fn run_episode(
     cfg: EnvConfig,
     seed: u64,
     renderer: &mut Renderer,
-    effects: &FrameEffects,
-    frame: &mut Frame,
+    effects: &ImageEffects,
+    frame: &mut Image,
     policy: &mut dyn EvalPolicy,
     episode: usize,
 ) -> Result<EpisodeOutcome, EvalError> {
@@ -165,7 +165,7 @@ pub fn evaluate(
     policy: &mut dyn EvalPolicy,
     on_episode: impl FnMut(usize, &EpisodeOutcome),
 ) -> Result<EvalReport, EvalError> {
-    evaluate_with_effects(cfg, episodes, seed, renderer, &FrameEffects::NONE, policy, on_episode)
+    evaluate_with_effects(cfg, episodes, seed, renderer, &ImageEffects::NONE, policy, on_episode)
 }
 
 /// [`evaluate`] with camera `effects` applied to every frame (the robustness evaluation).
@@ -174,7 +174,7 @@ pub fn evaluate_with_effects(
     episodes: usize,
     seed: u64,
     renderer: &mut Renderer,
-    effects: &FrameEffects,
+    effects: &ImageEffects,
     policy: &mut dyn EvalPolicy,
     mut on_episode: impl FnMut(usize, &EpisodeOutcome),
 ) -> Result<EvalReport, EvalError> {
@@ -211,7 +211,7 @@ mod tests {
         fn name(&self) -> String {
             "greedy".into()
         }
-        fn act(&mut self, _f: &Frame, env: &Env) -> Result<Action, String> {
+        fn act(&mut self, _f: &Image, env: &Env) -> Result<Action, String> {
             let d: Point2 = env.world().object - env.world().reported.pos;
             Ok(if d.x.abs() > d.y.abs() {
                 if d.x > 0.0 { Action::Forward } else { Action::Backward }
@@ -229,7 +229,7 @@ mod tests {
         fn name(&self) -> String {
             format!("constant {:?}", self.0)
         }
-        fn act(&mut self, f: &Frame, _env: &Env) -> Result<Action, String> {
+        fn act(&mut self, f: &Image, _env: &Env) -> Result<Action, String> {
             if f.data.len() != (f.width * f.height * 3) as usize {
                 return Err("frame size mismatch".into());
             }
@@ -242,7 +242,7 @@ mod tests {
         fn name(&self) -> String {
             "failing".into()
         }
-        fn act(&mut self, _f: &Frame, env: &Env) -> Result<Action, String> {
+        fn act(&mut self, _f: &Image, env: &Env) -> Result<Action, String> {
             if env.steps() == 3 { Err("no decision".into()) } else { Ok(Action::Left) }
         }
     }

@@ -15,7 +15,7 @@ use crate::env_scene::scene_of;
 use crate::error::SimResult;
 use crate::ground_truth::GroundTruthState;
 use crate::randomize::{EpisodeRandomization, Randomization};
-use crate::render::{Frame, Look, RenderConfig, Renderer};
+use crate::render::{Image, Look, RenderConfig, Renderer};
 use crate::rng::SimRng;
 
 /// Fork of the episode seed that the renderer draws from (marker size, pixel noise).
@@ -55,7 +55,7 @@ pub struct ImageEnv {
     /// `[0]`: the configured look; `[1]`: the procedural look that randomisation mixes
     /// in, present only when the configured look is another one.
     renderers: Vec<Renderer>,
-    frame: Frame,
+    frame: Image,
     episode: EpisodeView,
 }
 
@@ -85,19 +85,19 @@ impl ImageEnv {
 
     /// Starts the episode of `seed` (start, object and every draw follow from it) and
     /// renders its first image.
-    pub fn reset(&mut self, seed: u64) -> SimResult<&Frame> {
+    pub fn reset(&mut self, seed: u64) -> SimResult<&Image> {
         let env = Env::new(self.cfg.env, seed)?;
         self.start(env, seed)
     }
 
     /// Starts the episode of `seed` with the robot and the object at given positions
     /// (the grid walker's fixed start) and renders its first image.
-    pub fn reset_at(&mut self, seed: u64, robot: Point2, object: Point2) -> SimResult<&Frame> {
+    pub fn reset_at(&mut self, seed: u64, robot: Point2, object: Point2) -> SimResult<&Image> {
         let env = Env::with_positions(self.cfg.env, seed, robot, object)?;
         self.start(env, seed)
     }
 
-    fn start(&mut self, env: Env, seed: u64) -> SimResult<&Frame> {
+    fn start(&mut self, env: Env, seed: u64) -> SimResult<&Image> {
         self.episode = Self::episode(&self.cfg, &mut self.renderers, env, seed)?;
         self.render()?;
         Ok(&self.frame)
@@ -145,7 +145,7 @@ impl ImageEnv {
     }
 
     /// The image of the current state.
-    pub fn frame(&self) -> &Frame {
+    pub fn frame(&self) -> &Image {
         &self.frame
     }
 

@@ -32,4 +32,4 @@ pub use env::{Env, EnvConfig, StepResult};
 pub use error::{SimError, SimResult};
 pub use task::{EscapeVariant, Task};
 pub use world::{NoiseConfig, Pose, World};
-pub use render::{Frame, Look, MarkerKind, RenderConfig, Renderer, Scene};
+pub use render::{Image, Look, MarkerKind, RenderConfig, Renderer, Scene};

@@ -5,7 +5,7 @@
 //!
 //! [`Randomization::STANDARD`]: crate::randomize::Randomization::STANDARD
 use crate::error::{SimError, SimResult};
-use crate::render::{CameraJitter, FrameEffects};
+use crate::render::{CameraJitter, ImageEffects};
 
 /// What is perturbed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -102,18 +102,18 @@ impl Perturbation {
     }
 
     /// The camera effects of this perturbation (everything else as calibrated).
-    pub fn effects(&self) -> FrameEffects {
+    pub fn effects(&self) -> ImageEffects {
         let l = self.level;
         match self.kind {
-            PerturbationKind::Brightness => FrameEffects { gain: [l; 3], ..FrameEffects::NONE },
-            PerturbationKind::SensorNoise => FrameEffects { noise_std: l, ..FrameEffects::NONE },
-            PerturbationKind::CameraShift => FrameEffects {
+            PerturbationKind::Brightness => ImageEffects { gain: [l; 3], ..ImageEffects::NONE },
+            PerturbationKind::SensorNoise => ImageEffects { noise_std: l, ..ImageEffects::NONE },
+            PerturbationKind::CameraShift => ImageEffects {
                 camera: CameraJitter { shift_x: l, ..CameraJitter::NONE },
-                ..FrameEffects::NONE
+                ..ImageEffects::NONE
             },
-            PerturbationKind::CameraRoll => FrameEffects {
+            PerturbationKind::CameraRoll => ImageEffects {
                 camera: CameraJitter { roll_deg: l, ..CameraJitter::NONE },
-                ..FrameEffects::NONE
+                ..ImageEffects::NONE
             },
         }
     }

@@ -6,7 +6,7 @@ use plotters::prelude::*;
 
 use crate::arena::{ARENA_MAX, ARENA_MIN, INIT_HALF};
 use crate::error::{SimError, SimResult};
-use crate::render::Frame;
+use crate::render::Image;
 use crate::runner::EpisodeSummary;
 use crate::task::{TC_RADIUS, Task};
 
@@ -101,7 +101,7 @@ pub fn trajectory_png(path: &Path, task: Task, ep: &EpisodeSummary) -> SimResult
 }
 
 /// Puts frames side by side (2 px gaps) into one PNG.
-pub fn frame_strip_png(path: &Path, frames: &[Frame]) -> SimResult<()> {
+pub fn frame_strip_png(path: &Path, frames: &[Image]) -> SimResult<()> {
     let Some(first) = frames.first() else {
         return Err(perr(path, "no frames to draw"));
     };
@@ -126,7 +126,7 @@ pub fn frame_strip_png(path: &Path, frames: &[Frame]) -> SimResult<()> {
 }
 
 /// Tiles equally sized frames into one image, `cols` per row, 4-px white gaps.
-pub fn contact_sheet(frames: &[Frame], cols: usize) -> image::RgbImage {
+pub fn contact_sheet(frames: &[Image], cols: usize) -> image::RgbImage {
     let Some(first) = frames.first() else {
         return image::RgbImage::new(1, 1);
     };

@@ -14,7 +14,7 @@
 //! perturbations of the robustness evaluation (`crate::perturb`) lie outside them.
 use crate::arena::Point2;
 use crate::error::{SimError, SimResult};
-use crate::render::{CameraJitter, Distractor, DistractorShape, FrameEffects, Paint};
+use crate::render::{CameraJitter, Distractor, DistractorShape, ImageEffects, Paint};
 use crate::rng::SimRng;
 
 /// Ranges of the randomisation (uniform draws in `[lo, hi]` unless said otherwise).
@@ -151,7 +151,7 @@ impl Randomization {
         EpisodeRandomization {
             procedural: procedural && may_use_procedural,
             lab_noise_std,
-            base: FrameEffects {
+            base: ImageEffects {
                 camera,
                 contrast,
                 gain: [brightness * (1.0 + t), brightness * (1.0 + g), brightness * (1.0 - t)],
@@ -225,7 +225,7 @@ pub struct EpisodeRandomization {
     /// σ of the LAB luminosity noise.
     pub lab_noise_std: f32,
     /// The episode's camera effects before the per-frame flicker.
-    pub base: FrameEffects,
+    pub base: ImageEffects,
     /// σ of the per-frame brightness flicker.
     pub flicker_std: f32,
     /// What lies on the floor.
@@ -234,9 +234,9 @@ pub struct EpisodeRandomization {
 
 impl EpisodeRandomization {
     /// The effects of the next frame (the episode's, with a fresh flicker).
-    pub fn frame_effects(&self, rng: &mut SimRng) -> FrameEffects {
+    pub fn frame_effects(&self, rng: &mut SimRng) -> ImageEffects {
         let f = (1.0 + rng.normal_f32() * self.flicker_std).clamp(0.5, 1.5);
-        FrameEffects {
+        ImageEffects {
             gain: self.base.gain.map(|g| g * f),
             ..self.base
         }

@@ -7,8 +7,8 @@ use omnidrive_sim::dataset::{DatasetConfig, write_dataset};
 use omnidrive_sim::eval::{EvalPolicy, evaluate, evaluate_with_effects};
 use omnidrive_sim::perturb::Perturbation;
 use omnidrive_sim::randomize::Randomization;
-use omnidrive_sim::render::{Distractor, DistractorShape, FrameEffects, Paint};
-use omnidrive_sim::{Action, Env, EnvConfig, Frame, Look, Point2, RenderConfig, Renderer, Scene, Task};
+use omnidrive_sim::render::{Distractor, DistractorShape, ImageEffects, Paint};
+use omnidrive_sim::{Action, Env, EnvConfig, Image, Look, Point2, RenderConfig, Renderer, Scene, Task};
 
 /// `../shared/discorl`, or `None` (and a failure under `CI=true`, where it must exist).
 fn shared_assets() -> Option<PathBuf> {
@@ -145,7 +145,7 @@ fn the_unrandomised_renderer_is_unchanged_by_an_episode_of_randomisation() {
     r.set_lab_noise_std(0.1).unwrap();
     let with = render(&mut r);
     // the shadow darkens the centre of the frame (the floor at the origin)
-    let centre = |f: &Frame| {
+    let centre = |f: &Image| {
         let (cx, cy) = r.project(Point2::new(0.0, 0.0));
         let i = (cy as usize * 64 + cx as usize) * 3;
         f.data[i] as f64 + f.data[i + 1] as f64 + f.data[i + 2] as f64
@@ -182,7 +182,7 @@ impl EvalPolicy for RedSeeker {
     fn name(&self) -> String {
         "red seeker".into()
     }
-    fn act(&mut self, f: &Frame, _env: &Env) -> Result<Action, String> {
+    fn act(&mut self, f: &Image, _env: &Env) -> Result<Action, String> {
         let (mut best, mut at) = (i32::MIN, (0usize, 0usize));
         for y in 0..f.height as usize {
             for x in 0..f.width as usize {
@@ -212,7 +212,7 @@ fn perturbed_evaluations_replay_the_same_episodes_with_other_pixels() {
     let mut r = Renderer::new(&look, RenderConfig::new(32, 32)).unwrap();
     let cfg = EnvConfig { max_steps: 30, ..EnvConfig::new(Task::Reach) };
     let plain = evaluate(cfg, 3, 11, &mut r, &mut RedSeeker, |_, _| {}).unwrap();
-    let none = evaluate_with_effects(cfg, 3, 11, &mut r, &FrameEffects::NONE, &mut RedSeeker, |_, _| {}).unwrap();
+    let none = evaluate_with_effects(cfg, 3, 11, &mut r, &ImageEffects::NONE, &mut RedSeeker, |_, _| {}).unwrap();
     assert_eq!(plain, none);
     let again = evaluate(cfg, 3, 11, &mut r, &mut RedSeeker, |_, _| {}).unwrap();
     assert_eq!(plain, again);

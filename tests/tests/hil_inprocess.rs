@@ -224,7 +224,7 @@ fn bundled_student_decides_every_step_of_every_episode() {
         omnidrive_sim::RenderConfig::new(u32::from(cfg.frames.width), u32::from(cfg.frames.height)),
     )
     .unwrap();
-    let mut frame = omnidrive_sim::Frame { width: 0, height: 0, data: Vec::new() };
+    let mut frame = omnidrive_sim::Image { width: 0, height: 0, data: Vec::new() };
     let mut checks = TickChecks::default();
     arm(&mut sim, &mut fw, 300).unwrap();
     let mut driver = Driver::Camera { link: &mut cam, renderer: &mut renderer, frame: &mut frame };

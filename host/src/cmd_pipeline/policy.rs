@@ -8,7 +8,7 @@ use omnidrive_runtime::{Frame as RtFrame, Model};
 use omnidrive_sim::Env;
 use omnidrive_sim::arena::Action;
 use omnidrive_sim::eval::EvalPolicy;
-use omnidrive_sim::render::Frame;
+use omnidrive_sim::render::Image;
 use omnidrive_sim::rng::SimRng;
 use omnidrive_sim::teacher::{Selection, Teacher, select};
 
@@ -88,7 +88,7 @@ impl EvalPolicy for RuntimePolicy {
     fn name(&self) -> String {
         self.name.clone()
     }
-    fn act(&mut self, frame: &Frame, _env: &Env) -> Result<Action, String> {
+    fn act(&mut self, frame: &Image, _env: &Env) -> Result<Action, String> {
         let f = RtFrame::rgb8(&frame.data, frame.width as usize, frame.height as usize);
         let out = self
             .model
@@ -128,7 +128,7 @@ impl EvalPolicy for TeacherPolicy {
     fn name(&self) -> String {
         format!("teacher ({})", self.teacher.name())
     }
-    fn act(&mut self, _frame: &Frame, env: &Env) -> Result<Action, String> {
+    fn act(&mut self, _frame: &Image, env: &Env) -> Result<Action, String> {
         let p = self.teacher.probabilities(env);
         if p.iter().any(|v| !v.is_finite()) {
             return Err(format!(

@@ -12,7 +12,7 @@ use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use omnidrive_sim::eval::{EvalPolicy, evaluate_with_effects};
 use omnidrive_sim::perturb::{Perturbation, PerturbationKind};
-use omnidrive_sim::render::FrameEffects;
+use omnidrive_sim::render::ImageEffects;
 use omnidrive_sim::{EnvConfig, Look, RenderConfig, Renderer, Task};
 use plotters::prelude::*;
 use serde_json::{Value, json};
@@ -103,7 +103,7 @@ pub fn run(
     let task_names: Vec<&str> = tasks.iter().map(|t| t.name()).collect();
     for c in &conds {
         let mut m = Matrix::new(&task_names);
-        let effects = c.perturbation.map_or(FrameEffects::NONE, |p| p.effects());
+        let effects = c.perturbation.map_or(ImageEffects::NONE, |p| p.effects());
         for e in entrants.iter_mut() {
             for &task in tasks {
                 let mut policy = (e.build)(task)?;
@@ -332,7 +332,7 @@ impl Robustness {
 mod tests {
     use super::*;
     use omnidrive_sim::arena::Action;
-    use omnidrive_sim::render::Frame;
+    use omnidrive_sim::render::Image;
     use omnidrive_sim::Env;
 
     struct Constant(Action);
@@ -340,7 +340,7 @@ mod tests {
         fn name(&self) -> String {
             "constant".into()
         }
-        fn act(&mut self, _f: &Frame, _e: &Env) -> Result<Action, String> {
+        fn act(&mut self, _f: &Image, _e: &Env) -> Result<Action, String> {
             Ok(self.0)
         }
     }

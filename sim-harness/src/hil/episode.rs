@@ -33,7 +33,7 @@ use super::sim::{FirmwareSide, HilSim, TickSeen};
 use crate::arena::{self, Action, Point2};
 use crate::env::Env;
 use crate::env_scene::scene_of;
-use crate::render::{Frame, Renderer};
+use crate::render::{Image, Renderer};
 use crate::rng::SimRng;
 use crate::teacher::{Oracle, Selection, Teacher, select};
 use crate::world::Pose;
@@ -51,8 +51,8 @@ pub enum Driver<'a> {
         link: &'a mut dyn CameraLink,
         /// The camera renderer.
         renderer: &'a mut Renderer,
-        /// Frame buffer the renderer draws into.
-        frame: &'a mut Frame,
+        /// Image buffer the renderer draws into.
+        frame: &'a mut Image,
     },
 }
 

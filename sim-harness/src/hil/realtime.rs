@@ -28,7 +28,7 @@ use super::failure::HilResult;
 use super::sim::{FirmwareSide, HilSim};
 use crate::env::Env;
 use crate::env_scene::scene_of;
-use crate::render::{Frame, Renderer};
+use crate::render::{Image, Renderer};
 use crate::rng::SimRng;
 use crate::world::Pose;
 
@@ -84,8 +84,8 @@ pub struct CameraFeed<'a> {
     pub link: &'a mut dyn CameraLink,
     /// Renders the scene.
     pub renderer: &'a mut Renderer,
-    /// Frame buffer.
-    pub frame: &'a mut Frame,
+    /// Image buffer.
+    pub frame: &'a mut Image,
     /// The task whose scene is drawn (target / chaser stay where the episode put them).
     pub env: Env,
     /// Render noise.

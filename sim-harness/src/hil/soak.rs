@@ -34,7 +34,7 @@ use super::failure::{HilError, HilResult};
 use super::realtime::{CameraFeed, Pacer, ServeOptions, ServeStats, rss_kib, serve};
 use super::session::sim_for;
 use crate::env::{Env, EnvConfig};
-use crate::render::{Frame, Look, RenderConfig, Renderer};
+use crate::render::{Image, Look, RenderConfig, Renderer};
 use crate::rng::SimRng;
 use crate::task::Task;
 
@@ -182,7 +182,7 @@ pub fn run_soak(cfg: &Config, blob: &[u8], opts: &SoakOptions, mut progress: imp
     let stop_sim = AtomicBool::new(false);
     let clock = WallClockShared { start: Instant::now() };
     let mut renderer = Renderer::new(&Look::procedural(), RenderConfig::new(u32::from(cfg.frames.width), u32::from(cfg.frames.height)))?;
-    let mut frame = Frame { width: 0, height: 0, data: Vec::new() };
+    let mut frame = Image { width: 0, height: 0, data: Vec::new() };
     let every_ticks = ((1e6 / opts.fps) / period_us as f64).round().max(1.0) as u32;
     let measured_ticks = (opts.duration.as_micros() as u64 / period_us).max(1);
     let expected_frames = measured_ticks / u64::from(every_ticks) + 2;

@@ -2,9 +2,9 @@
 //! mounting (shift, roll, focal length), exposure and white balance, defocus, sensor
 //! noise, and a JPEG round trip through the capture pipeline.
 //!
-//! One [`FrameEffects`] value is a fixed set of these effects; applying it to a rendered
-//! [`Frame`] is a pure function of the frame, the value and the RNG (only the sensor
-//! noise draws from it). Domain randomisation draws a `FrameEffects` per episode and per
+//! One [`ImageEffects`] value is a fixed set of these effects; applying it to a rendered
+//! [`Image`] is a pure function of the frame, the value and the RNG (only the sensor
+//! noise draws from it). Domain randomisation draws a `ImageEffects` per episode and per
 //! frame (`crate::randomize`); the robustness evaluation applies fixed, held-out ones
 //! (`crate::perturb`).
 //!
@@ -12,7 +12,7 @@
 //! ceiling camera that every frame is resized from (one camera pixel is 5.7 mm on the
 //! floor, 1/7.5 of an output pixel at 64×64), so one value means the same physical
 //! change at every output size.
-use super::renderer::{CROP_SIDE, Frame};
+use super::renderer::{CROP_SIDE, Image};
 use crate::error::{SimError, SimResult};
 use crate::rng::SimRng;
 
@@ -46,7 +46,7 @@ impl CameraJitter {
 /// A fixed set of camera effects, applied in this order: mounting, exposure/white balance,
 /// defocus blur, sensor noise, JPEG round trip.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct FrameEffects {
+pub struct ImageEffects {
     /// Mounting of the camera.
     pub camera: CameraJitter,
     /// Contrast about mid-grey 128 (1 = unchanged).
@@ -61,15 +61,15 @@ pub struct FrameEffects {
     pub jpeg_quality: Option<u8>,
 }
 
-impl Default for FrameEffects {
+impl Default for ImageEffects {
     fn default() -> Self {
-        FrameEffects::NONE
+        ImageEffects::NONE
     }
 }
 
-impl FrameEffects {
-    /// No effect: [`FrameEffects::apply`] leaves the frame unchanged, bit for bit.
-    pub const NONE: FrameEffects = FrameEffects {
+impl ImageEffects {
+    /// No effect: [`ImageEffects::apply`] leaves the frame unchanged, bit for bit.
+    pub const NONE: ImageEffects = ImageEffects {
         camera: CameraJitter::NONE,
         contrast: 1.0,
         gain: [1.0; 3],
@@ -78,7 +78,7 @@ impl FrameEffects {
         jpeg_quality: None,
     };
 
-    /// Whether this is [`FrameEffects::NONE`].
+    /// Whether this is [`ImageEffects::NONE`].
     pub fn is_none(&self) -> bool {
         *self == Self::NONE
     }
@@ -134,7 +134,7 @@ impl FrameEffects {
     /// Applies the effects to `frame` in place. Only the sensor noise uses `rng` (one
     /// normal sample per byte when `noise_std > 0`, none otherwise), so a frame with the
     /// same effects and the same RNG state comes out the same, bit for bit.
-    pub fn apply(&self, frame: &mut Frame, rng: &mut SimRng) -> SimResult<()> {
+    pub fn apply(&self, frame: &mut Image, rng: &mut SimRng) -> SimResult<()> {
         if self.is_none() {
             return Ok(());
         }
@@ -254,7 +254,7 @@ fn gaussian_blur(img: &mut [f32], w: usize, h: usize, sigma: f32) {
 
 /// Encodes the frame as a baseline JPEG at `quality` and decodes it again (what a
 /// camera's MJPEG stream or a JPEG-saving recorder does to the pixels).
-pub fn jpeg_round_trip(frame: &mut Frame, quality: u8) -> SimResult<()> {
+pub fn jpeg_round_trip(frame: &mut Image, quality: u8) -> SimResult<()> {
     let mut buf = Vec::with_capacity(frame.data.len() / 4);
     let fail = |e: image::ImageError| SimError::range("jpeg round trip", e.to_string(), "an encodable RGB8 frame");
     image::codecs::jpeg::JpegEncoder::new_with_quality(&mut buf, quality)
@@ -277,8 +277,8 @@ pub fn jpeg_round_trip(frame: &mut Frame, quality: u8) -> SimResult<()> {
 mod tests {
     use super::*;
 
-    fn gradient(w: u32, h: u32) -> Frame {
-        let mut f = Frame::new(w, h);
+    fn gradient(w: u32, h: u32) -> Image {
+        let mut f = Image::new(w, h);
         for y in 0..h as usize {
             for x in 0..w as usize {
                 let i = (y * w as usize + x) * 3;
@@ -296,7 +296,7 @@ mod tests {
         let mut f = f0.clone();
         let mut rng = SimRng::from_seed(1);
         let mut probe = rng.clone();
-        FrameEffects::NONE.apply(&mut f, &mut rng).unwrap();
+        ImageEffects::NONE.apply(&mut f, &mut rng).unwrap();
         assert_eq!(f, f0);
         assert_eq!(rng.unit(), probe.unit(), "NONE must not consume randomness");
     }
@@ -306,9 +306,9 @@ mod tests {
         let f0 = gradient(64, 64);
         let mut f = f0.clone();
         // 7.5 camera px = 1 output px at 64×64
-        let e = FrameEffects {
+        let e = ImageEffects {
             camera: CameraJitter { shift_x: 7.5, ..CameraJitter::NONE },
-            ..FrameEffects::NONE
+            ..ImageEffects::NONE
         };
         e.apply(&mut f, &mut SimRng::from_seed(0)).unwrap();
         for y in 0..64 {
@@ -323,12 +323,12 @@ mod tests {
     #[test]
     fn roll_rotates_about_the_centre() {
         // a bright dot right of the centre ends up above it after +90° (counter-clockwise)
-        let mut f = Frame::new(65, 65);
+        let mut f = Image::new(65, 65);
         let idx = |x: usize, y: usize| (y * 65 + x) * 3;
         f.data[idx(52, 32)] = 255;
-        let e = FrameEffects {
+        let e = ImageEffects {
             camera: CameraJitter { roll_deg: 90.0, ..CameraJitter::NONE },
-            ..FrameEffects::NONE
+            ..ImageEffects::NONE
         };
         e.apply(&mut f, &mut SimRng::from_seed(0)).unwrap();
         let (mut best, mut at) = (0u8, (0, 0));
@@ -345,15 +345,15 @@ mod tests {
 
     #[test]
     fn gain_contrast_and_noise_have_their_numbers() {
-        let mut f = Frame::new(64, 64);
+        let mut f = Image::new(64, 64);
         f.data.iter_mut().for_each(|v| *v = 100);
-        let e = FrameEffects { gain: [0.5, 1.0, 1.5], contrast: 2.0, ..FrameEffects::NONE };
+        let e = ImageEffects { gain: [0.5, 1.0, 1.5], contrast: 2.0, ..ImageEffects::NONE };
         e.apply(&mut f, &mut SimRng::from_seed(0)).unwrap();
         // ((100 − 128)·2 + 128)·g = 72·g
         assert_eq!(&f.data[..3], &[36, 72, 108]);
-        let mut f = Frame::new(64, 64);
+        let mut f = Image::new(64, 64);
         f.data.iter_mut().for_each(|v| *v = 128);
-        let e = FrameEffects { noise_std: 10.0, ..FrameEffects::NONE };
+        let e = ImageEffects { noise_std: 10.0, ..ImageEffects::NONE };
         e.apply(&mut f, &mut SimRng::from_seed(3)).unwrap();
         let n = f.data.len() as f64;
         let mean = f.data.iter().map(|&v| v as f64).sum::<f64>() / n;
@@ -364,14 +364,14 @@ mod tests {
 
     #[test]
     fn blur_keeps_the_mean_and_smooths_an_edge() {
-        let mut f = Frame::new(64, 8);
+        let mut f = Image::new(64, 8);
         for y in 0..8 {
             for x in 32..64 {
                 f.data[(y * 64 + x) * 3..(y * 64 + x) * 3 + 3].copy_from_slice(&[200, 200, 200]);
             }
         }
         let sum0: u32 = f.data.iter().map(|&v| v as u32).sum();
-        let e = FrameEffects { blur_sigma: 15.0, ..FrameEffects::NONE }; // 2 output px
+        let e = ImageEffects { blur_sigma: 15.0, ..ImageEffects::NONE }; // 2 output px
         e.apply(&mut f, &mut SimRng::from_seed(0)).unwrap();
         let sum1: u32 = f.data.iter().map(|&v| v as u32).sum();
         assert!((sum0 as f64 - sum1 as f64).abs() / (sum0 as f64) < 0.01);
@@ -398,15 +398,15 @@ mod tests {
         let mut f = gradient(16, 16);
         let mut rng = SimRng::from_seed(0);
         for e in [
-            FrameEffects { noise_std: f32::NAN, ..FrameEffects::NONE },
-            FrameEffects { gain: [1.0, -1.0, 1.0], ..FrameEffects::NONE },
-            FrameEffects { jpeg_quality: Some(0), ..FrameEffects::NONE },
-            FrameEffects { camera: CameraJitter { zoom: 0.0, ..CameraJitter::NONE }, ..FrameEffects::NONE },
+            ImageEffects { noise_std: f32::NAN, ..ImageEffects::NONE },
+            ImageEffects { gain: [1.0, -1.0, 1.0], ..ImageEffects::NONE },
+            ImageEffects { jpeg_quality: Some(0), ..ImageEffects::NONE },
+            ImageEffects { camera: CameraJitter { zoom: 0.0, ..CameraJitter::NONE }, ..ImageEffects::NONE },
         ] {
             assert!(e.apply(&mut f, &mut rng).is_err(), "{e:?}");
         }
-        let mut bad = Frame { width: 4, height: 4, data: vec![0; 5] };
-        let e = FrameEffects { contrast: 1.5, ..FrameEffects::NONE };
+        let mut bad = Image { width: 4, height: 4, data: vec![0; 5] };
+        let e = ImageEffects { contrast: 1.5, ..ImageEffects::NONE };
         assert!(e.apply(&mut bad, &mut rng).is_err());
     }
 }

@@ -8,5 +8,5 @@ pub mod renderer;
 
 pub use camera::Camera;
 pub use look::{Look, MarkerKind};
-pub use effects::{CameraJitter, FrameEffects};
-pub use renderer::{Distractor, DistractorShape, Frame, Paint, RenderConfig, Renderer, Scene};
+pub use effects::{CameraJitter, ImageEffects};
+pub use renderer::{Distractor, DistractorShape, Image, Paint, RenderConfig, Renderer, Scene};

@@ -160,9 +160,9 @@ impl Distractor {
     }
 }
 
-/// An RGB8 frame.
+/// An RGB8 camera image as the simulator renders it ("frame" is kept for CAN frames).
 #[derive(Debug, Clone, PartialEq, Eq)]
-pub struct Frame {
+pub struct Image {
     /// Width (px).
     pub width: u32,
     /// Height (px).
@@ -171,10 +171,10 @@ pub struct Frame {
     pub data: Vec<u8>,
 }
 
-impl Frame {
-    /// A black frame.
-    pub fn new(width: u32, height: u32) -> Frame {
-        Frame {
+impl Image {
+    /// A black image.
+    pub fn new(width: u32, height: u32) -> Image {
+        Image {
             width,
             height,
             data: vec![0; width as usize * height as usize * 3],
@@ -402,12 +402,12 @@ impl Renderer {
     }
 
     /// A new black frame of the output size.
-    pub fn new_frame(&self) -> Frame {
-        Frame::new(self.cfg.width, self.cfg.height)
+    pub fn new_frame(&self) -> Image {
+        Image::new(self.cfg.width, self.cfg.height)
     }
 
     /// Renders `scene` into `out` (reusing its buffer); all noise comes from `rng`.
-    pub fn render(&mut self, scene: &Scene, rng: &mut SimRng, out: &mut Frame) {
+    pub fn render(&mut self, scene: &Scene, rng: &mut SimRng, out: &mut Image) {
         let (w, h) = (self.cfg.width as usize, self.cfg.height as usize);
         out.width = self.cfg.width;
         out.height = self.cfg.height;
