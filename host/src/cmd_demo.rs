@@ -24,7 +24,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
-use omnidrive_sim::hil::camera::SocketCamera;
+use omnidrive_sim::hil::camera_link::SocketCamera;
 use omnidrive_sim::hil::episode::{Driver, EpisodeOptions, EpisodeResult, TickChecks, arm};
 use omnidrive_sim::hil::firmware::app::open_transport;
 use omnidrive_sim::hil::firmware::config::Config;

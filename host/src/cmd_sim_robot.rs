@@ -22,7 +22,7 @@ use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use omnidrive_sim::hil::camera::SocketCamera;
+use omnidrive_sim::hil::camera_link::SocketCamera;
 use omnidrive_sim::hil::firmware::app::open_transport;
 use omnidrive_sim::hil::firmware::shutdown;
 use omnidrive_sim::hil::realtime::{CameraFeed, ServeOptions, WallPacer, serve};

@@ -27,7 +27,7 @@ use omnidrive_wheel_control::protocol::firmware::{self, FwMessage, FwState, Mode
 use omnidrive_wheel_control::protocol::ids;
 use omnidrive_wheel_control::supervisor::State;
 
-use super::camera::CameraLink;
+use super::camera_link::CameraLink;
 use super::failure::{HilError, HilResult};
 use super::sim::{FirmwareSide, HilSim, TickSeen};
 use crate::arena::{self, Action, Point2};

@@ -20,7 +20,7 @@ use omnidrive_firmware::transport::inproc::{BusEndpoint, InProcessBus};
 use omnidrive_runtime::control::{ControlLoop, Policy, TickReport};
 use omnidrive_wheel_control::protocol::firmware::ModelInfo;
 
-use super::camera::InProcessCamera;
+use super::camera_link::InProcessCamera;
 use super::failure::{HilError, HilResult};
 use super::sim::FirmwareSide;
 

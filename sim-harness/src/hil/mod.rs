@@ -12,7 +12,7 @@
 //! sim: axes report ─► Fw_Time_Sync ─► firmware tick ─► Set_Input_Vel ×3 ─► axes ─► plant ─► reward
 //! ```
 
-pub mod camera;
+pub mod camera_link;
 pub mod episode;
 pub mod failure;
 pub mod link;

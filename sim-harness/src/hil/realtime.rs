@@ -23,7 +23,7 @@ use omnidrive_firmware::transport::Transport;
 use omnidrive_runtime::control::TickReport;
 use omnidrive_wheel_control::protocol::CanFrame;
 
-use super::camera::CameraLink;
+use super::camera_link::CameraLink;
 use super::failure::HilResult;
 use super::sim::{FirmwareSide, HilSim};
 use crate::env::Env;

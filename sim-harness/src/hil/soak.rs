@@ -29,7 +29,7 @@ use omnidrive_runtime::control::ControlLoop;
 use omnidrive_wheel_control::protocol::firmware::{FwMessage, FwState, Mode};
 use omnidrive_wheel_control::protocol::ids;
 
-use super::camera::{CameraLink, InProcessCamera};
+use super::camera_link::{CameraLink, InProcessCamera};
 use super::failure::{HilError, HilResult};
 use super::realtime::{CameraFeed, Pacer, ServeOptions, ServeStats, rss_kib, serve};
 use super::session::sim_for;
