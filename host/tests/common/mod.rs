@@ -25,13 +25,14 @@ pub fn write_config(dir: &Path, w: u16, h: u16) -> PathBuf {
 
 /// A test whose resource is missing says so instead of passing quietly: under `CI=true`
 /// (`.ci/run` sets it; CI's machine is set up to have every resource) this panics with
-/// `why`, elsewhere it prints `SKIPPED: why` to stderr and the caller returns.
+/// `why`, elsewhere it prints `NOT RUN: why` to stderr (as the other crates' tests do) and the
+/// caller returns.
 pub fn skip_or_fail(why: &str) {
     assert!(
         std::env::var("CI").as_deref() != Ok("true"),
         "CI=true but {why}: this test must run in CI"
     );
-    eprintln!("SKIPPED: {why}");
+    eprintln!("NOT RUN: {why}");
 }
 
 /// Runs the built `omnidrive` binary with `args` and waits for it.
