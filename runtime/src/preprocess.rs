@@ -11,6 +11,9 @@ use core::fmt;
 
 use crate::format::{ChannelOrder, Crop, InputSpec, Normalisation};
 
+#[cfg(target_arch = "x86_64")]
+mod sse2;
+
 /// Largest frame side accepted, pixels.
 pub const MAX_FRAME_SIDE: usize = 16384;
 
@@ -138,23 +141,107 @@ fn overlap(i: usize, unit: u64, a: u64, b: u64) -> u64 {
 /// stack buffer of `3 · CHUNK_SRC` u32 (3 KiB, small enough for a microcontroller's stack).
 const CHUNK_SRC: usize = 256;
 
+/// Bytes of a source row the vertical pass sums at once, in registers (16-bit lanes).
+const BLOCK: usize = 16;
+
+/// Interior source rows the 16-bit vertical sums can take: 257 · 255 = `u16::MAX`.
+const MAX_MID_ROWS_U16: usize = 257;
+
 /// The crop and output sizes of one preprocessing call.
 struct Geometry {
+    /// Crop: first column and row, columns and rows.
     x0: usize,
     y0: usize,
     cw: usize,
+    ch: usize,
+    /// Output rows and columns.
     oh: usize,
     ow: usize,
+    /// Model channel `k` is frame channel `order[k]`.
+    order: [usize; 3],
     /// Per model channel: value = weighted sum · `scale[k]` + `offset[k]` in f64, rounded
     /// once to f32 (the box mean and the normalisation folded into one affine map: no
     /// division per pixel).
     scale: [f64; 3],
     offset: [f64; 3],
+    /// Output pixel `(oy, ox)` is tensor element `ox · sx + oy · sy` (times 3 channels).
+    sx: usize,
+    sy: usize,
+}
+
+/// One output pixel's source window along one axis, in units of 1/n_out source pixel:
+/// source pixels `lo..hi`; when `hi − lo = 1` the one pixel weighs `first` (= n_in),
+/// otherwise the first weighs `first`, the last `last` and those between `unit`.
+#[derive(Clone, Copy)]
+struct Span {
+    lo: usize,
+    hi: usize,
+    first: u64,
+    last: u64,
+}
+
+/// The output pixels' windows along one axis, in order, without a division per pixel:
+/// output pixel `o` covers `[o·n_in, (o+1)·n_in)`, whose start is kept as quotient and
+/// remainder by `unit` (= n_out) and advanced by `n_in` each step. The same integers as
+/// `overlap`, so the sums are exactly the per-window ones.
+#[derive(Clone, Copy)]
+struct Axis {
+    n_in: u64,
+    unit: u64,
+    /// Start of the current window: `q · unit + r`.
+    q: u64,
+    r: u64,
+    dq: u64,
+    dr: u64,
+}
+
+impl Axis {
+    fn new(n_in: usize, n_out: usize) -> Self {
+        let (n_in, unit) = (n_in as u64, n_out as u64);
+        Axis {
+            n_in,
+            unit,
+            q: 0,
+            r: 0,
+            dq: n_in / unit,
+            dr: n_in % unit,
+        }
+    }
+
+    /// The current output pixel's window; then steps to the next pixel.
+    #[inline(always)]
+    fn next_span(&mut self) -> Span {
+        let (lo, r) = (self.q, self.r);
+        let (mut q, mut e) = (lo + self.dq, r + self.dr);
+        if e >= self.unit {
+            e -= self.unit;
+            q += 1;
+        }
+        self.q = q;
+        self.r = e;
+        let hi = q + u64::from(e != 0);
+        let (first, last) = if hi - lo == 1 {
+            (self.n_in, self.n_in)
+        } else {
+            (self.unit - r, if e == 0 { self.unit } else { e })
+        };
+        Span {
+            lo: lo as usize,
+            hi: hi as usize,
+            first,
+            last,
+        }
+    }
 }
 
 /// The weighted sums (R, G, B) of output pixel `(row, ox)`'s source window, pixel by pixel:
 /// the path for output pixels wider than [`CHUNK_SRC`] source columns.
-fn window_sum(frame: &Frame<'_>, g: &Geometry, row: (u64, u64, usize, usize), ox: usize) -> [u64; 3] {
+fn window_sum(
+    frame: &Frame<'_>,
+    g: &Geometry,
+    row: (u64, u64, usize, usize),
+    ox: usize,
+) -> [u64; 3] {
     let (ay, by, ylo, yhi) = row;
     let (uy, ux) = (g.oh as u64, g.ow as u64);
     let ax = (ox * g.cw) as u64;
@@ -178,25 +265,137 @@ fn window_sum(frame: &Frame<'_>, g: &Geometry, row: (u64, u64, usize, usize), ox
 /// Normalises output pixel `(oy, ox)` from its weighted sums and stores it in the model's
 /// layout and channel order.
 #[inline(always)]
-fn write_pixel(spec: &InputSpec, order: &[usize; 3], g: &Geometry, out: &mut [f32], oy: usize, ox: usize, acc: [u64; 3]) {
-    let dst = if spec.transpose_hw { ox * g.oh + oy } else { oy * g.ow + ox };
-    for (k, &src_k) in order.iter().enumerate() {
-        out[dst * 3 + k] = (acc[src_k] as f64 * g.scale[k] + g.offset[k]) as f32;
+fn write_pixel(g: &Geometry, out: &mut [f32], oy: usize, ox: usize, acc: [u64; 3]) {
+    let dst = 3 * (ox * g.sx + oy * g.sy);
+    let px = &mut out[dst..dst + 3];
+    for (k, &src_k) in g.order.iter().enumerate() {
+        // `acc < 2^63`: the signed conversion is the same value, and one instruction.
+        px[k] = (acc[src_k] as i64 as f64 * g.scale[k] + g.offset[k]) as f32;
     }
+}
+
+/// Vertical pass of one output row over one chunk: `cols[i]` = the weighted sum, over the
+/// row's source rows `rows`, of byte `byte0 + i` of each (frame row `y0 + y`). A column sum
+/// is at most `ch · 255`, so u32 holds it.
+#[inline(always)]
+fn vertical_pass(
+    frame: &Frame<'_>,
+    y0: usize,
+    byte0: usize,
+    rows: Span,
+    uy: u64,
+    cols: &mut [u32],
+) {
+    let len = cols.len();
+    let row = |y: usize| {
+        let start = (y0 + y) * frame.stride + byte0;
+        &frame.data[start..start + len]
+    };
+    if rows.hi - rows.lo == 1 {
+        let w = rows.first as u32;
+        for (c, &p) in cols.iter_mut().zip(row(rows.lo)) {
+            *c = w * p as u32;
+        }
+        return;
+    }
+    // Rows strictly inside the span all weigh `uy`: they are added first and multiplied
+    // once; only the first and last rows carry their own (partial) weights.
+    let (top, bot) = (row(rows.lo), row(rows.hi - 1));
+    let mid = rows.lo + 1..rows.hi - 1;
+    if mid.len() <= MAX_MID_ROWS_U16 && uy <= u64::from(u16::MAX) {
+        // Block by block, the interior rows summed in 16-bit lanes in registers (at most
+        // 257 · 255), then one weighted combination per byte (weights ≤ `uy` < 2^16).
+        let (wm, wt, wb) = (uy as u16, rows.first as u16, rows.last as u16);
+        let mut j = 0;
+        while j + BLOCK <= len {
+            let mut m = [0u16; BLOCK];
+            for y in mid.clone() {
+                let r: &[u8; BLOCK] = row(y)[j..j + BLOCK].try_into().unwrap();
+                for i in 0..BLOCK {
+                    m[i] += r[i] as u16;
+                }
+            }
+            let t: &[u8; BLOCK] = top[j..j + BLOCK].try_into().unwrap();
+            let b: &[u8; BLOCK] = bot[j..j + BLOCK].try_into().unwrap();
+            let c: &mut [u32; BLOCK] = (&mut cols[j..j + BLOCK]).try_into().unwrap();
+            for i in 0..BLOCK {
+                c[i] = m[i] as u32 * wm as u32 + t[i] as u32 * wt as u32 + b[i] as u32 * wb as u32;
+            }
+            j += BLOCK;
+        }
+        for i in j..len {
+            let m: u32 = mid.clone().map(|y| row(y)[i] as u32).sum();
+            cols[i] = m * wm as u32 + top[i] as u32 * wt as u32 + bot[i] as u32 * wb as u32;
+        }
+    } else {
+        cols.fill(0);
+        for y in mid {
+            for (c, &p) in cols.iter_mut().zip(row(y)) {
+                *c += p as u32;
+            }
+        }
+        let (wt, wb) = (rows.first as u32, rows.last as u32);
+        for ((c, &t), &b) in cols.iter_mut().zip(top).zip(bot) {
+            *c = *c * uy as u32 + wt * t as u32 + wb * b as u32;
+        }
+    }
+}
+
+/// Horizontal pass of one output pixel over the chunk's column sums (`span` relative to
+/// the chunk's first column): first and last column with their weights, the ones between
+/// with `ux`.
+#[inline(always)]
+fn horizontal_sum(cols: &[u32], span: Span, ux: u64) -> [u64; 3] {
+    let at = |x: usize| -> [u64; 3] {
+        let c = &cols[3 * x..3 * x + 3];
+        [c[0] as u64, c[1] as u64, c[2] as u64]
+    };
+    let f = at(span.lo);
+    if span.hi - span.lo == 1 {
+        return [span.first * f[0], span.first * f[1], span.first * f[2]];
+    }
+    let l = at(span.hi - 1);
+    let mut m = [0u64; 3];
+    for x in span.lo + 1..span.hi - 1 {
+        let c = at(x);
+        m[0] += c[0];
+        m[1] += c[1];
+        m[2] += c[2];
+    }
+    let (wf, wl) = (span.first, span.last);
+    [
+        m[0] * ux + wf * f[0] + wl * l[0],
+        m[1] * ux + wf * f[1] + wl * l[1],
+        m[2] * ux + wf * f[2] + wl * l[2],
+    ]
 }
 
 /// Writes the model input for `frame` into `out` (`spec.tensor_shape()` elements).
 ///
-/// Two passes per output row, both over contiguous memory: the source rows of the row are
-/// summed column by column with their vertical weights into a small stack buffer (this
-/// loop vectorises), then each output pixel takes its horizontal weights over those column
-/// sums. Integer weights make this exactly the per-window box filter.
+/// One pass over the frame, chunk of source columns by chunk: for each output row, the
+/// chunk's part of its source rows is summed column by column with the vertical weights
+/// into a small stack buffer, then each output pixel of the chunk takes its horizontal
+/// weights over those column sums, is normalised (one f64 multiply-add per value) and
+/// stored in the model's layout. The windows are stepped with integer quotient and
+/// remainder (no division per pixel), and integer weights make every sum exactly the
+/// per-window box filter. On x86_64 an SSE2 path (`preprocess/sse2.rs`) does this in 16-bit
+/// SIMD lanes whenever the sums fit (every common camera and model size); otherwise, and on
+/// other targets, the portable path. Both give the same bits.
 pub fn preprocess(spec: &InputSpec, frame: &Frame<'_>, out: &mut [f32]) -> Result<(), FrameError> {
-    preprocess_impl(spec, frame, out)
+    preprocess_on(Path::Fastest, spec, frame, out)
 }
 
-#[inline(always)]
-fn preprocess_impl(spec: &InputSpec, frame: &Frame<'_>, out: &mut [f32]) -> Result<(), FrameError> {
+/// Which resize implementation [`preprocess_on`] may use (tests compare the two).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Path {
+    /// SIMD where the target and the sizes allow it, else portable.
+    Fastest,
+    /// Portable only.
+    #[cfg(test)]
+    Portable,
+}
+
+fn preprocess_on(path: Path, spec: &InputSpec, frame: &Frame<'_>, out: &mut [f32]) -> Result<(), FrameError> {
     check_frame(frame)?;
     let (oh, ow) = (spec.height as usize, spec.width as usize);
     let needed = oh * ow * 3;
@@ -216,100 +415,94 @@ fn preprocess_impl(spec: &InputSpec, frame: &Frame<'_>, out: &mut [f32]) -> Resu
     }
     let total = (ch as u64) * (cw as u64); // Σ weights = ch·cw in units of 1/(oh·ow)
     let inv_total = 1.0 / total as f64;
-    // Output pixel o of n_out covers source [o·n_in, (o+1)·n_in) in units of 1/n_out, so all
-    // weights are integers and their sum per output pixel is exactly ch·cw.
-    let (uy, ux) = (oh as u64, ow as u64);
     let order: [usize; 3] = match spec.channel_order {
         ChannelOrder::Rgb => [0, 1, 2],
         ChannelOrder::Bgr => [2, 1, 0],
     };
     let (scale, offset) = affine(&spec.normalisation, inv_total);
-    let geo = Geometry { x0, y0, cw, oh, ow, scale, offset };
-    let mut colsum = [0u32; 3 * CHUNK_SRC];
-    for oy in 0..oh {
-        let ay = (oy * ch) as u64;
-        let by = ay + ch as u64;
-        let (ylo, yhi) = ((ay / uy) as usize, by.div_ceil(uy) as usize);
-        let mut ox0 = 0;
-        while ox0 < ow {
-            // The widest run of output columns whose source columns fit the scratch.
-            let xlo0 = ox0 * cw / ow;
-            let mut ox1 = ox0 + 1;
-            while ox1 < ow && ((ox1 + 1) * cw).div_ceil(ow) - xlo0 <= CHUNK_SRC {
-                ox1 += 1;
-            }
-            let n = (ox1 * cw).div_ceil(ow) - xlo0;
-            if n > CHUNK_SRC {
-                // One output pixel wider than the scratch (a > 256:1 downscale).
-                let acc = window_sum(frame, &geo, (ay, by, ylo, yhi), ox0);
-                write_pixel(spec, &order, &geo, out, oy, ox0, acc);
-                ox0 += 1;
-                continue;
-            }
-            // Vertical pass: the chunk's source columns summed over this output row's
-            // source rows with their weights (u32: a column sum is at most ch·255). Rows
-            // strictly inside the span all weigh `uy`: they are added first and multiplied
-            // once; only the first and last rows carry their own (partial) weights.
-            let cols = &mut colsum[..3 * n];
-            let row = |y: usize| {
-                let start = (y0 + y) * frame.stride + 3 * (x0 + xlo0);
-                &frame.data[start..start + 3 * n]
-            };
-            if yhi - ylo == 1 {
-                let w = (by - ay) as u32;
-                for (c, &p) in cols.iter_mut().zip(row(ylo)) {
-                    *c = w * p as u32;
-                }
-            } else {
-                cols.fill(0);
-                for y in ylo + 1..yhi - 1 {
-                    for (c, &p) in cols.iter_mut().zip(row(y)) {
-                        *c += p as u32;
-                    }
-                }
-                let (wt, wb) = (overlap(ylo, uy, ay, by) as u32, overlap(yhi - 1, uy, ay, by) as u32);
-                let (top, bot) = (row(ylo), row(yhi - 1));
-                for ((c, &t), &b) in cols.iter_mut().zip(top).zip(bot) {
-                    *c = *c * uy as u32 + wt * t as u32 + wb * b as u32;
-                }
-            }
-            // Horizontal pass over the column sums, the same way: first and last column
-            // with their weights, the ones between with `ux`. Integer weights make every
-            // sum exactly the per-window one, so the result is bit for bit the same.
-            for ox in ox0..ox1 {
-                let ax = (ox * cw) as u64;
-                let bx = ax + cw as u64;
-                let (xlo, xhi) = ((ax / ux) as usize, bx.div_ceil(ux) as usize);
-                let at = |x: usize| &cols[3 * (x - xlo0)..3 * (x - xlo0) + 3];
-                let mut acc = [0u64; 3];
-                if xhi - xlo == 1 {
-                    let c = at(xlo);
-                    for k in 0..3 {
-                        acc[k] = (bx - ax) * c[k] as u64;
-                    }
-                } else {
-                    let mut mid = [0u64; 3];
-                    for x in xlo + 1..xhi - 1 {
-                        let c = at(x);
-                        for k in 0..3 {
-                            mid[k] += c[k] as u64;
-                        }
-                    }
-                    let (wf, wl) = (overlap(xlo, ux, ax, bx), overlap(xhi - 1, ux, ax, bx));
-                    let (f, l) = (at(xlo), at(xhi - 1));
-                    for k in 0..3 {
-                        acc[k] = mid[k] * ux + wf * f[k] as u64 + wl * l[k] as u64;
-                    }
-                }
-                write_pixel(spec, &order, &geo, out, oy, ox, acc);
-            }
-            ox0 = ox1;
+    let (sx, sy) = if spec.transpose_hw { (oh, 1) } else { (1, ow) };
+    let geo = Geometry {
+        x0,
+        y0,
+        cw,
+        ch,
+        oh,
+        ow,
+        order,
+        scale,
+        offset,
+        sx,
+        sy,
+    };
+    if oh > 0 && ow > 0 {
+        // SAFETY: SSE2 is part of the x86_64 baseline: every x86_64 CPU has it.
+        #[cfg(target_arch = "x86_64")]
+        let done = path == Path::Fastest && unsafe { sse2::resize(frame, &geo, out) };
+        #[cfg(not(target_arch = "x86_64"))]
+        let done = { let _ = path; false };
+        if !done {
+            resize_portable(frame, &geo, out);
         }
     }
     if let Normalisation::PerFrame { eps } = spec.normalisation {
         standardise_channels(out, eps);
     }
     Ok(())
+}
+
+/// The resize, layout and affine map of [`preprocess`], portable: u32 column sums, u64
+/// window sums.
+fn resize_portable(frame: &Frame<'_>, geo: &Geometry, out: &mut [f32]) {
+    let (cw, ch, oh, ow, x0, y0) = (geo.cw, geo.ch, geo.oh, geo.ow, geo.x0, geo.y0);
+    // Output pixel o of n_out covers source [o·n_in, (o+1)·n_in) in units of 1/n_out, so all
+    // weights are integers and their sum per output pixel is exactly ch·cw.
+    let (uy, ux) = (oh as u64, ow as u64);
+    let mut colsum = [0u32; 3 * CHUNK_SRC];
+    let mut columns = Axis::new(cw, ow);
+    let mut ox0 = 0;
+    while ox0 < ow {
+        let chunk_start = columns;
+        let first = columns.next_span();
+        let xlo0 = first.lo;
+        if first.hi - xlo0 > CHUNK_SRC {
+            // One output pixel wider than the scratch (a > 256:1 downscale).
+            for oy in 0..oh {
+                let ay = (oy * ch) as u64;
+                let by = ay + ch as u64;
+                let (ylo, yhi) = ((ay / uy) as usize, by.div_ceil(uy) as usize);
+                let acc = window_sum(frame, geo, (ay, by, ylo, yhi), ox0);
+                write_pixel(geo, out, oy, ox0, acc);
+            }
+            ox0 += 1;
+            continue;
+        }
+        // The widest run of output columns whose source columns fit the scratch.
+        let (mut ox1, mut xhi) = (ox0 + 1, first.hi);
+        while ox1 < ow {
+            let mut next = columns;
+            let s = next.next_span();
+            if s.hi - xlo0 > CHUNK_SRC {
+                break;
+            }
+            columns = next;
+            xhi = s.hi;
+            ox1 += 1;
+        }
+        let cols = &mut colsum[..3 * (xhi - xlo0)];
+        let mut rows = Axis::new(ch, oh);
+        for oy in 0..oh {
+            let r = rows.next_span();
+            vertical_pass(frame, y0, 3 * (x0 + xlo0), r, uy, cols);
+            let mut c = chunk_start;
+            for ox in ox0..ox1 {
+                let mut s = c.next_span();
+                s.lo -= xlo0;
+                s.hi -= xlo0;
+                write_pixel(geo, out, oy, ox, horizontal_sum(cols, s, ux));
+            }
+        }
+        ox0 = ox1;
+    }
 }
 
 /// [`Normalisation::PerFrame`], in place on an HWC tensor of grey levels: per channel, the
@@ -361,5 +554,67 @@ fn affine(n: &Normalisation, inv_total: f64) -> ([f64; 3], [f64; 3]) {
             }
             (scale, offset)
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::format::{ChannelOrder, Crop, InputSpec, Normalisation};
+
+    /// xorshift64*: reproducible cases without a dependency.
+    struct Rng(u64);
+    impl Rng {
+        fn next(&mut self) -> u64 {
+            self.0 ^= self.0 >> 12;
+            self.0 ^= self.0 << 25;
+            self.0 ^= self.0 >> 27;
+            self.0.wrapping_mul(0x2545_F491_4F6C_DD1D)
+        }
+        fn below(&mut self, n: u64) -> usize {
+            (self.next() % n) as usize
+        }
+    }
+
+    /// The SIMD resize gives the portable path's bits: random frame sizes and strides
+    /// (down- and upscales), crops, channel orders, layouts and every normalisation, plus
+    /// the 640×480 camera to both students' sizes.
+    #[test]
+    fn fastest_path_equals_portable_bit_for_bit() {
+        let mut rng = Rng(0x5EED_0F_F1CE);
+        let norms = [
+            Normalisation::Raw255,
+            Normalisation::Unit,
+            Normalisation::IMAGENET,
+            Normalisation::PerFrame { eps: 1e-3 },
+        ];
+        let mut cases = 0;
+        for case in 0..400 {
+            let (w, h, ow, oh) = match case {
+                0 => (640, 480, 64, 64),
+                1 => (640, 480, 224, 224),
+                _ => (1 + rng.below(100), 1 + rng.below(90), 1 + rng.below(40), 1 + rng.below(40)),
+            };
+            let stride = 3 * w + rng.below(8);
+            let bytes: std::vec::Vec<u8> = (0..stride * h).map(|_| rng.next() as u8).collect();
+            let frame = Frame { data: &bytes, width: w, height: h, stride };
+            let spec = InputSpec {
+                height: oh as u32,
+                width: ow as u32,
+                channels: 3,
+                channel_order: if rng.below(2) == 0 { ChannelOrder::Rgb } else { ChannelOrder::Bgr },
+                crop: if rng.below(2) == 0 { Crop::None } else { Crop::CentreSquare },
+                transpose_hw: rng.below(2) == 0,
+                normalisation: norms[rng.below(4)],
+            };
+            let mut fast = std::vec![0f32; oh * ow * 3];
+            let mut portable = std::vec![0f32; oh * ow * 3];
+            preprocess_on(Path::Fastest, &spec, &frame, &mut fast).unwrap();
+            preprocess_on(Path::Portable, &spec, &frame, &mut portable).unwrap();
+            let differ = fast.iter().zip(&portable).position(|(a, b)| a.to_bits() != b.to_bits());
+            assert_eq!(differ, None, "{w}x{h} stride {stride} -> {ow}x{oh} {spec:?}");
+            cases += 1;
+        }
+        assert_eq!(cases, 400);
     }
 }
