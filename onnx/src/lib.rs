@@ -23,6 +23,7 @@ pub mod import;
 pub mod inspect;
 pub mod ir;
 pub mod metadata;
+mod ops;
 pub mod passes;
 pub mod proto;
 pub mod ort;

@@ -49,12 +49,17 @@ fn python() -> PathBuf {
     std::env::var_os("OMNIDRIVE_PYTHON").map(PathBuf::from).unwrap_or_else(|| workspace().join(".venv/bin/python"))
 }
 
-/// Exports (once per test binary) the DisCoRL student for `norm` and returns the ONNX path.
-fn exported(norm: &str, discorl: &Path) -> PathBuf {
+/// Exports (once per test binary) the DisCoRL student for `norm` and returns the ONNX path;
+/// `None` (after [`cannot_run`]) without the venv's python that exports it.
+fn exported(norm: &str, discorl: &Path) -> Option<PathBuf> {
     if let Some(dir) = std::env::var_os("OMNIDRIVE_PARITY_DIR") {
         let p = PathBuf::from(dir).join(format!("discorl_{norm}.onnx"));
         assert!(p.exists(), "{} missing: run scripts/test.d/40-export-parity.sh", p.display());
-        return p;
+        return Some(p);
+    }
+    if !python().exists() {
+        cannot_run(&format!("{} missing (scripts/setup-python installs torch and the exporter)", python().display()));
+        return None;
     }
     static DIR: OnceLock<PathBuf> = OnceLock::new();
     let dir = DIR.get_or_init(|| {
@@ -75,7 +80,7 @@ fn exported(norm: &str, discorl: &Path) -> PathBuf {
             .expect("run the venv python (scripts/setup-python)");
         assert!(st.success(), "python -m omnidrive.export failed for {norm}");
     }
-    p
+    Some(p)
 }
 
 #[test]
@@ -106,7 +111,7 @@ fn tiny_student_runtime_matches_f64_reference() {
 
 fn discorl_case(norm: &str, key: &str) {
     let Some(d) = discorl() else { return };
-    let onnx = exported(norm, &d);
+    let Some(onnx) = exported(norm, &d) else { return };
     let c = omnidrive_onnx::compile_file(&onnx, &CompileOptions::default()).expect("compiles");
     println!("{}", c.report);
     // 112²·64·147 + 56²·64·576 + 14²·64·576 + 2304·4 (README: about 240.9 M)
