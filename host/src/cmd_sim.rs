@@ -61,7 +61,7 @@ struct Common {
     /// Base seed (episode i uses seed + i).
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Frame size (square), px.
+    /// Image size (square), px.
     #[arg(long, default_value_t = 224)]
     size: u32,
     /// Folder with robotics-rl-srl's back_ground.jpg and marker images (default: procedural look).

@@ -3,7 +3,7 @@
 //! digit (`{:?}` of an `f32` round-trips) so the host can compare them.
 use core::fmt::{self, Write};
 
-use omnidrive_runtime::{Frame, Isa, LoadError, Model, RunError};
+use omnidrive_runtime::{Image, Isa, LoadError, Model, RunError};
 
 use crate::outln;
 use crate::platform::{self, FileError};
@@ -83,7 +83,7 @@ pub fn run(blob: &[u8], arena: &mut [f32], frame: &mut [u8]) -> Result<usize, Er
             Err(e) => return Err(Error::File(name, e)),
         };
         let side = (1..=MAX_SIDE).find(|s| 3 * s * s == len).ok_or(Error::NotSquare(name.clone(), len))?;
-        let out = model.infer(&Frame::rgb8(&frame[..len], side, side), arena).map_err(Error::Run)?;
+        let out = model.infer(&Image::rgb8(&frame[..len], side, side), arena).map_err(Error::Run)?;
         let action = model.actions().get(out.action).copied().unwrap_or("?");
         outln!("{name} {side}x{side}: logits {:?} action {} ({action})", out.logits(), out.action);
         done += 1;

@@ -14,9 +14,9 @@ use omnidrive_runtime::format::{ChannelOrder, InputSpec, Normalisation};
 
 use crate::ir::InputLayout;
 
-/// One RGB8 frame, row-major `height × width × 3`.
+/// One RGB8 test image (a camera frame at the model's input size), row-major `height × width × 3`.
 #[derive(Debug, Clone, PartialEq, Eq)]
-pub struct Frame {
+pub struct Image {
     /// Rows.
     pub height: usize,
     /// Columns.
@@ -56,7 +56,7 @@ fn npz(path: &Path) -> Result<NpzReader<std::fs::File>, FramesError> {
 }
 
 /// `(N, H, W, 3)` uint8 frames from an npz array (e.g. `frames_hwc_rgb_u8`).
-pub fn read_npz_frames(path: &Path, key: &str) -> Result<Vec<Frame>, FramesError> {
+pub fn read_npz_frames(path: &Path, key: &str) -> Result<Vec<Image>, FramesError> {
     let a: Array4<u8> = npz(path)?
         .by_name(key)
         .map_err(|e| FramesError::Read { path: path.display().to_string(), why: format!("array '{key}': {e}") })?;
@@ -65,7 +65,7 @@ pub fn read_npz_frames(path: &Path, key: &str) -> Result<Vec<Frame>, FramesError
         return Err(FramesError::Shape { path: path.display().to_string(), key: key.into(), shape: sh, want: "(N, H, W, 3)" });
     }
     Ok(a.outer_iter()
-        .map(|f| Frame { height: sh[1], width: sh[2], rgb: f.iter().copied().collect() })
+        .map(|f| Image { height: sh[1], width: sh[2], rgb: f.iter().copied().collect() })
         .collect())
 }
 
@@ -79,7 +79,7 @@ pub fn read_npz_logits(path: &Path, key: &str) -> Result<Vec<Vec<f32>>, FramesEr
 
 /// Deterministic test frames: uniform noise for the first half, 8×8-block noise after
 /// (blocks give the convolutions structure to respond to).
-pub fn noise_frames(height: usize, width: usize, n: usize, seed: u64) -> Vec<Frame> {
+pub fn noise_frames(height: usize, width: usize, n: usize, seed: u64) -> Vec<Image> {
     let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(1);
     let mut next = move || {
         s ^= s << 13;
@@ -103,14 +103,14 @@ pub fn noise_frames(height: usize, width: usize, n: usize, seed: u64) -> Vec<Fra
                     }
                 }
             }
-            Frame { height, width, rgb }
+            Image { height, width, rgb }
         })
         .collect()
 }
 
 /// The frame normalised as `spec` says, `(y·width + x)·3 + k` with `k` in the model's
 /// channel order, in `f64` (the reference the runtime's `f32` preprocessing is held to).
-fn normalised(spec: &InputSpec, f: &Frame) -> Vec<f64> {
+fn normalised(spec: &InputSpec, f: &Image) -> Vec<f64> {
     let src = |k: usize| match spec.channel_order {
         ChannelOrder::Rgb => k,
         ChannelOrder::Bgr => 2 - k,
@@ -143,7 +143,7 @@ fn normalised(spec: &InputSpec, f: &Frame) -> Vec<f64> {
 
 /// The model's input tensor for `f` in `C,H,W` order of the model tensor (with the
 /// robotics-rl-srl transpose applied when `spec.transpose_hw`).
-pub fn model_input(spec: &InputSpec, f: &Frame) -> Vec<f64> {
+pub fn model_input(spec: &InputSpec, f: &Image) -> Vec<f64> {
     let (h, w) = (f.height, f.width);
     let v = normalised(spec, f);
     let value = |y: usize, x: usize, k: usize| v[(y * w + x) * 3 + k];
@@ -169,7 +169,7 @@ pub fn model_input(spec: &InputSpec, f: &Frame) -> Vec<f64> {
 
 /// What the ONNX file's input expects: `(dims, data)`; NHWC `[1, H, W, 3]` when the file
 /// starts with the layout transpose, otherwise the model tensor as `[1, 3, H', W']`.
-pub fn onnx_input(spec: &InputSpec, layout: &InputLayout, f: &Frame) -> (Vec<usize>, Vec<f32>) {
+pub fn onnx_input(spec: &InputSpec, layout: &InputLayout, f: &Image) -> (Vec<usize>, Vec<f32>) {
     if layout.onnx_input_nhwc {
         let out = normalised(spec, f).into_iter().map(|v| v as f32).collect();
         (vec![1, f.height, f.width, 3], out)

@@ -9,7 +9,7 @@ use ndarray::{ArrayD, IxDyn};
 use omnidrive_runtime::Model;
 
 use crate::compile::Compiled;
-use crate::frames::{Frame, onnx_input};
+use crate::frames::{Image, onnx_input};
 
 /// The onnxruntime subprocess or its files failed.
 #[derive(Debug, thiserror::Error)]
@@ -28,7 +28,7 @@ pub enum OrtError {
 }
 
 /// The ONNX inputs for `frames`, stacked as `(N, …)`.
-pub fn onnx_inputs(c: &Compiled, frames: &[Frame]) -> Result<(Vec<usize>, Vec<f32>), OrtError> {
+pub fn onnx_inputs(c: &Compiled, frames: &[Image]) -> Result<(Vec<usize>, Vec<f32>), OrtError> {
     let spec = Model::load(&c.blob).map_err(|e| OrtError::Io(e.to_string()))?.header().input_spec;
     let mut dims = Vec::new();
     let mut data = Vec::new();
@@ -95,7 +95,7 @@ pub fn run_ort_script(python: &Path, onnx: &Path, inputs: &Path, mode: &str) -> 
 }
 
 /// onnxruntime on the ONNX file, in the Python venv.
-pub fn run_onnxruntime(python: &Path, onnx: &Path, c: &Compiled, frames: &[Frame]) -> Result<Vec<Vec<f64>>, OrtError> {
+pub fn run_onnxruntime(python: &Path, onnx: &Path, c: &Compiled, frames: &[Image]) -> Result<Vec<Vec<f64>>, OrtError> {
     let dir = scratch_dir()?;
     let (dims, data) = onnx_inputs(c, frames)?;
     let inp = dir.join("inputs.npy");

@@ -2,10 +2,10 @@
 //! run) and the `f64` reference interpreter. Used by the parity tests, `verify` and the
 //! benchmark.
 
-use omnidrive_runtime::{Frame as RtFrame, Model};
+use omnidrive_runtime::{Image as RtImage, Model};
 
 use crate::compile::Compiled;
-use crate::frames::{Frame, model_input};
+use crate::frames::{Image, model_input};
 use crate::reference;
 
 /// The runtime or the interpreter refused the blob or a frame.
@@ -21,14 +21,14 @@ impl RunFailed {
 }
 
 /// Runs a compiled blob on the runtime, frame by frame (full firmware path: preprocess + run).
-pub fn run_runtime(blob: &[u8], frames: &[Frame]) -> Result<Vec<Vec<f64>>, RunFailed> {
+pub fn run_runtime(blob: &[u8], frames: &[Image]) -> Result<Vec<Vec<f64>>, RunFailed> {
     let model = Model::load(blob).map_err(|e| RunFailed(e.to_string()))?;
     let mut arena = vec![0f32; model.required_arena_len()];
     frames
         .iter()
         .map(|f| {
             let out = model
-                .infer(&RtFrame::rgb8(&f.rgb, f.width, f.height), &mut arena)
+                .infer(&RtImage::rgb8(&f.rgb, f.width, f.height), &mut arena)
                 .map_err(|e| RunFailed(e.to_string()))?;
             Ok(out.logits().iter().map(|&v| v as f64).collect())
         })
@@ -36,7 +36,7 @@ pub fn run_runtime(blob: &[u8], frames: &[Frame]) -> Result<Vec<Vec<f64>>, RunFa
 }
 
 /// The f64 reference interpreter on the imported (unfolded) graph.
-pub fn run_reference(c: &Compiled, frames: &[Frame]) -> Result<Vec<Vec<f64>>, RunFailed> {
+pub fn run_reference(c: &Compiled, frames: &[Image]) -> Result<Vec<Vec<f64>>, RunFailed> {
     let spec = Model::load(&c.blob).map_err(RunFailed::from_load)?.header().input_spec;
     frames
         .iter()

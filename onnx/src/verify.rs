@@ -8,7 +8,7 @@ use std::fmt;
 use std::path::Path;
 
 use crate::compile::{CompileOptions, Compiled, compile_onnx};
-use crate::frames::{self, Agreement, Frame, compare, noise_frames, widen};
+use crate::frames::{self, Agreement, Image, compare, noise_frames, widen};
 use crate::ort::{OrtError, onnx_inputs, run_onnxruntime};
 use crate::run::{run_reference, run_runtime};
 use crate::tract_ref::TractModel;
@@ -93,7 +93,7 @@ pub fn in_onnx_output_space(c: &Compiled, logits: Vec<Vec<f64>>) -> Vec<Vec<f64>
 }
 
 /// tract on the ONNX file (its first output, as the file defines it).
-pub fn run_tract(onnx: &Path, c: &Compiled, frames: &[Frame]) -> Result<Vec<Vec<f64>>, VerifyError> {
+pub fn run_tract(onnx: &Path, c: &Compiled, frames: &[Image]) -> Result<Vec<Vec<f64>>, VerifyError> {
     let m = TractModel::load(onnx)?;
     let (dims, data) = onnx_inputs(c, frames)?;
     let per = data.len() / frames.len().max(1);

@@ -13,7 +13,7 @@
 //! difference of two instruction counts with different N is the network's cost per run.
 use std::process::ExitCode;
 
-use omnidrive_runtime::{Frame, Isa, Model};
+use omnidrive_runtime::{Image, Isa, Model};
 
 fn parse_isa(s: &str) -> Result<Isa, String> {
     Ok(match s {
@@ -54,7 +54,7 @@ fn run() -> Result<(), String> {
         if pixels.len() != w * h * 3 {
             return Err(format!("{path}: {} bytes, a {w}x{h} RGB8 frame has {}", pixels.len(), w * h * 3));
         }
-        model.preprocess(&Frame::rgb8(&pixels, w, h), &mut arena).map_err(|e| format!("{path}: {e}"))?;
+        model.preprocess(&Image::rgb8(&pixels, w, h), &mut arena).map_err(|e| format!("{path}: {e}"))?;
         let input = model.input_mut(&mut arena).map_err(|e| format!("{path}: {e}"))?.to_vec();
         let mut logits = Vec::new();
         for _ in 0..repeat {

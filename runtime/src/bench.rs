@@ -101,7 +101,7 @@ pub fn bench_preprocess(
 ) -> Result<(f64, f64), RunError> {
     let frame: Vec<u8> = (0..width * height * 3).map(|i| (i % 251) as u8).collect();
     let mut arena = std::vec![0.0f32; model.required_arena_len()];
-    let f = crate::Frame::rgb8(&frame, width, height);
+    let f = crate::Image::rgb8(&frame, width, height);
     model.preprocess(&f, &mut arena)?;
     let mut times = Vec::with_capacity(repeats);
     for _ in 0..repeats.max(1) {

@@ -21,4 +21,4 @@ pub use engine::{Output, RunError, UniformSource};
 pub use format::LoadError;
 pub use kernels::Isa;
 pub use model::Model;
-pub use preprocess::{Frame, FrameError};
+pub use preprocess::{Image, ImageError};

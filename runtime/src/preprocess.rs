@@ -15,12 +15,12 @@ use crate::format::{ChannelOrder, Crop, InputSpec, Normalisation};
 mod sse2;
 
 /// Largest frame side accepted, pixels.
-pub const MAX_FRAME_SIDE: usize = 16384;
+pub const MAX_IMAGE_SIDE: usize = 16384;
 
 /// An RGB8 image borrowed from a camera buffer: row `y` starts at byte `y · stride`, pixel
 /// `x` of it at `3·x` (R, G, B).
 #[derive(Debug, Clone, Copy)]
-pub struct Frame<'a> {
+pub struct Image<'a> {
     /// Pixel bytes.
     pub data: &'a [u8],
     /// Pixels per row.
@@ -31,10 +31,10 @@ pub struct Frame<'a> {
     pub stride: usize,
 }
 
-impl<'a> Frame<'a> {
+impl<'a> Image<'a> {
     /// A tightly packed RGB8 frame (`stride = 3·width`).
     pub fn rgb8(data: &'a [u8], width: usize, height: usize) -> Self {
-        Frame {
+        Image {
             data,
             width,
             height,
@@ -45,12 +45,12 @@ impl<'a> Frame<'a> {
 
 /// Why a frame cannot be preprocessed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum FrameError {
-    /// Width or height is zero or above [`MAX_FRAME_SIDE`].
+pub enum ImageError {
+    /// Width or height is zero or above [`MAX_IMAGE_SIDE`].
     BadSize {
-        /// Frame width.
+        /// Image width.
         width: usize,
-        /// Frame height.
+        /// Image height.
         height: usize,
     },
     /// The stride is smaller than three bytes per pixel.
@@ -76,22 +76,22 @@ pub enum FrameError {
     },
 }
 
-impl fmt::Display for FrameError {
+impl fmt::Display for ImageError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            FrameError::BadSize { width, height } => write!(
+            ImageError::BadSize { width, height } => write!(
                 f,
-                "frame is {width}x{height}: each side must be 1..={MAX_FRAME_SIDE} pixels"
+                "frame is {width}x{height}: each side must be 1..={MAX_IMAGE_SIDE} pixels"
             ),
-            FrameError::StrideTooSmall { stride, min } => write!(
+            ImageError::StrideTooSmall { stride, min } => write!(
                 f,
                 "frame stride {stride} bytes is below 3 bytes x width = {min}: pass the camera's bytes-per-line"
             ),
-            FrameError::BufferTooSmall { needed, got } => write!(
+            ImageError::BufferTooSmall { needed, got } => write!(
                 f,
                 "frame buffer has {got} bytes, an RGB8 frame of this size and stride needs {needed}: is the pixel format RGB24?"
             ),
-            FrameError::OutputSize { needed, got } => write!(
+            ImageError::OutputSize { needed, got } => write!(
                 f,
                 "input tensor slice has {got} elements, the model needs {needed}"
             ),
@@ -100,19 +100,19 @@ impl fmt::Display for FrameError {
 }
 
 #[cfg(feature = "std")]
-impl std::error::Error for FrameError {}
+impl std::error::Error for ImageError {}
 
 /// Checks a frame's size, stride and buffer length.
-pub fn check_frame(frame: &Frame<'_>) -> Result<(), FrameError> {
+pub fn check_image(frame: &Image<'_>) -> Result<(), ImageError> {
     let (w, h) = (frame.width, frame.height);
-    if w == 0 || h == 0 || w > MAX_FRAME_SIDE || h > MAX_FRAME_SIDE {
-        return Err(FrameError::BadSize {
+    if w == 0 || h == 0 || w > MAX_IMAGE_SIDE || h > MAX_IMAGE_SIDE {
+        return Err(ImageError::BadSize {
             width: w,
             height: h,
         });
     }
     if frame.stride < 3 * w {
-        return Err(FrameError::StrideTooSmall {
+        return Err(ImageError::StrideTooSmall {
             stride: frame.stride,
             min: 3 * w,
         });
@@ -123,7 +123,7 @@ pub fn check_frame(frame: &Frame<'_>) -> Result<(), FrameError> {
         .and_then(|n| n.checked_add(3 * w));
     match needed {
         Some(n) if n <= frame.data.len() => Ok(()),
-        _ => Err(FrameError::BufferTooSmall {
+        _ => Err(ImageError::BufferTooSmall {
             needed: needed.unwrap_or(usize::MAX),
             got: frame.data.len(),
         }),
@@ -237,7 +237,7 @@ impl Axis {
 /// The weighted sums (R, G, B) of output pixel `(row, ox)`'s source window, pixel by pixel:
 /// the path for output pixels wider than [`CHUNK_SRC`] source columns.
 fn window_sum(
-    frame: &Frame<'_>,
+    frame: &Image<'_>,
     g: &Geometry,
     row: (u64, u64, usize, usize),
     ox: usize,
@@ -279,7 +279,7 @@ fn write_pixel(g: &Geometry, out: &mut [f32], oy: usize, ox: usize, acc: [u64; 3
 /// is at most `ch · 255`, so u32 holds it.
 #[inline(always)]
 fn vertical_pass(
-    frame: &Frame<'_>,
+    frame: &Image<'_>,
     y0: usize,
     byte0: usize,
     rows: Span,
@@ -381,7 +381,7 @@ fn horizontal_sum(cols: &[u32], span: Span, ux: u64) -> [u64; 3] {
 /// per-window box filter. On x86_64 an SSE2 path (`preprocess/sse2.rs`) does this in 16-bit
 /// SIMD lanes whenever the sums fit (every common camera and model size); otherwise, and on
 /// other targets, the portable path. Both give the same bits.
-pub fn preprocess(spec: &InputSpec, frame: &Frame<'_>, out: &mut [f32]) -> Result<(), FrameError> {
+pub fn preprocess(spec: &InputSpec, frame: &Image<'_>, out: &mut [f32]) -> Result<(), ImageError> {
     preprocess_on(Path::Fastest, spec, frame, out)
 }
 
@@ -395,12 +395,12 @@ enum Path {
     Portable,
 }
 
-fn preprocess_on(path: Path, spec: &InputSpec, frame: &Frame<'_>, out: &mut [f32]) -> Result<(), FrameError> {
-    check_frame(frame)?;
+fn preprocess_on(path: Path, spec: &InputSpec, frame: &Image<'_>, out: &mut [f32]) -> Result<(), ImageError> {
+    check_image(frame)?;
     let (oh, ow) = (spec.height as usize, spec.width as usize);
     let needed = oh * ow * 3;
     if out.len() != needed {
-        return Err(FrameError::OutputSize {
+        return Err(ImageError::OutputSize {
             needed,
             got: out.len(),
         });
@@ -452,7 +452,7 @@ fn preprocess_on(path: Path, spec: &InputSpec, frame: &Frame<'_>, out: &mut [f32
 
 /// The resize, layout and affine map of [`preprocess`], portable: u32 column sums, u64
 /// window sums.
-fn resize_portable(frame: &Frame<'_>, geo: &Geometry, out: &mut [f32]) {
+fn resize_portable(frame: &Image<'_>, geo: &Geometry, out: &mut [f32]) {
     let (cw, ch, oh, ow, x0, y0) = (geo.cw, geo.ch, geo.oh, geo.ow, geo.x0, geo.y0);
     // Output pixel o of n_out covers source [o·n_in, (o+1)·n_in) in units of 1/n_out, so all
     // weights are integers and their sum per output pixel is exactly ch·cw.
@@ -597,7 +597,7 @@ mod tests {
             };
             let stride = 3 * w + rng.below(8);
             let bytes: std::vec::Vec<u8> = (0..stride * h).map(|_| rng.next() as u8).collect();
-            let frame = Frame { data: &bytes, width: w, height: h, stride };
+            let frame = Image { data: &bytes, width: w, height: h, stride };
             let spec = InputSpec {
                 height: oh as u32,
                 width: ow as u32,

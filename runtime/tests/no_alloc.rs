@@ -8,7 +8,7 @@ mod common;
 mod counting;
 
 use counting::{Counting, counted};
-use omnidrive_runtime::{Frame, Isa, Model};
+use omnidrive_runtime::{Image, Isa, Model};
 
 #[global_allocator]
 static GLOBAL: Counting = Counting;
@@ -28,7 +28,7 @@ fn load_preprocess_and_run_allocate_nothing() {
     let mut out = None;
     let n = allocations(|| {
         let model = Model::load(&blob).expect("valid blob");
-        let frame = Frame::rgb8(&frame_bytes, 640, 480);
+        let frame = Image::rgb8(&frame_bytes, 640, 480);
         for isa in Isa::ALL {
             if isa.available() {
                 model.preprocess(&frame, &mut arena).expect("frame ok");

@@ -1,8 +1,8 @@
-//! Frame preprocessing: exact box resize, crop, transpose, channel order, normalisation and
+//! Image preprocessing: exact box resize, crop, transpose, channel order, normalisation and
 //! frame errors.
 
 use omnidrive_runtime::format::*;
-use omnidrive_runtime::preprocess::{Frame, FrameError, MAX_FRAME_SIDE, preprocess};
+use omnidrive_runtime::preprocess::{Image, ImageError, MAX_IMAGE_SIDE, preprocess};
 
 fn frame_bytes(w: usize, h: usize, f: impl Fn(usize, usize, usize) -> u8) -> Vec<u8> {
     let mut v = vec![0u8; w * h * 3];
@@ -21,7 +21,7 @@ fn identity_size_is_exact_and_transpose_swaps_axes() {
     let (w, h) = (7, 5);
     let px = |x: usize, y: usize, k: usize| (x * 31 + y * 7 + k * 80) as u8;
     let data = frame_bytes(w, h, px);
-    let frame = Frame::rgb8(&data, w, h);
+    let frame = Image::rgb8(&data, w, h);
     let mut spec = InputSpec::rgb(h as u32, w as u32, Normalisation::Raw255);
     let mut out = vec![0.0; w * h * 3];
     preprocess(&spec, &frame, &mut out).unwrap();
@@ -50,7 +50,7 @@ fn downscale_is_the_area_mean() {
     let data = frame_bytes(6, 4, px);
     let spec = InputSpec::rgb(2, 3, Normalisation::Raw255);
     let mut out = vec![0.0; 2 * 3 * 3];
-    preprocess(&spec, &Frame::rgb8(&data, 6, 4), &mut out).unwrap();
+    preprocess(&spec, &Image::rgb8(&data, 6, 4), &mut out).unwrap();
     for oy in 0..2 {
         for ox in 0..3 {
             for k in 0..3 {
@@ -66,7 +66,7 @@ fn downscale_is_the_area_mean() {
     let data = frame_bytes(5, 1, |x, _, _| [10, 20, 30, 40, 50][x]);
     let spec = InputSpec::rgb(1, 2, Normalisation::Raw255);
     let mut out = vec![0.0; 6];
-    preprocess(&spec, &Frame::rgb8(&data, 5, 1), &mut out).unwrap();
+    preprocess(&spec, &Image::rgb8(&data, 5, 1), &mut out).unwrap();
     assert!(
         (out[0] - (10.0 + 20.0 + 15.0) / 2.5).abs() < 1e-5,
         "{}",
@@ -94,13 +94,13 @@ fn centre_crop_bgr_and_imagenet() {
     spec.crop = Crop::CentreSquare;
     spec.channel_order = ChannelOrder::Bgr;
     let mut out = vec![0.0; 12];
-    preprocess(&spec, &Frame::rgb8(&data, 8, 4), &mut out).unwrap();
+    preprocess(&spec, &Image::rgb8(&data, 8, 4), &mut out).unwrap();
     for p in out.chunks(3) {
         assert_eq!(p, &[50.0 / 255.0, 100.0 / 255.0, 200.0 / 255.0]);
     }
     spec.channel_order = ChannelOrder::Rgb;
     spec.normalisation = Normalisation::IMAGENET;
-    preprocess(&spec, &Frame::rgb8(&data, 8, 4), &mut out).unwrap();
+    preprocess(&spec, &Image::rgb8(&data, 8, 4), &mut out).unwrap();
     let want = [
         (200.0 / 255.0 - 0.485) / 0.229,
         (100.0 / 255.0 - 0.456) / 0.224,
@@ -126,7 +126,7 @@ fn strided_frames_skip_padding_bytes() {
     let mut out = vec![0.0; 18];
     preprocess(
         &spec,
-        &Frame {
+        &Image {
             data: &data,
             width: w,
             height: h,
@@ -147,24 +147,24 @@ fn wrong_frames_are_typed_errors() {
     let spec = InputSpec::rgb(2, 2, Normalisation::Unit);
     let mut out = vec![0.0; 12];
     let data = vec![0u8; 100];
-    let e = |f: Frame<'_>, out: &mut [f32]| preprocess(&spec, &f, out).unwrap_err();
+    let e = |f: Image<'_>, out: &mut [f32]| preprocess(&spec, &f, out).unwrap_err();
     assert_eq!(
-        e(Frame::rgb8(&data, 0, 4), &mut out),
-        FrameError::BadSize {
+        e(Image::rgb8(&data, 0, 4), &mut out),
+        ImageError::BadSize {
             width: 0,
             height: 4
         }
     );
     assert_eq!(
-        e(Frame::rgb8(&data, MAX_FRAME_SIDE + 1, 1), &mut out),
-        FrameError::BadSize {
-            width: MAX_FRAME_SIDE + 1,
+        e(Image::rgb8(&data, MAX_IMAGE_SIDE + 1, 1), &mut out),
+        ImageError::BadSize {
+            width: MAX_IMAGE_SIDE + 1,
             height: 1
         }
     );
     assert_eq!(
         e(
-            Frame {
+            Image {
                 data: &data,
                 width: 4,
                 height: 2,
@@ -172,21 +172,21 @@ fn wrong_frames_are_typed_errors() {
             },
             &mut out
         ),
-        FrameError::StrideTooSmall {
+        ImageError::StrideTooSmall {
             stride: 11,
             min: 12
         }
     );
     assert_eq!(
-        e(Frame::rgb8(&data, 6, 6), &mut out),
-        FrameError::BufferTooSmall {
+        e(Image::rgb8(&data, 6, 6), &mut out),
+        ImageError::BufferTooSmall {
             needed: 108,
             got: 100
         }
     );
     assert_eq!(
         e(
-            Frame {
+            Image {
                 data: &data,
                 width: 1,
                 height: 3,
@@ -194,21 +194,21 @@ fn wrong_frames_are_typed_errors() {
             },
             &mut out
         ),
-        FrameError::BufferTooSmall {
+        ImageError::BufferTooSmall {
             needed: usize::MAX,
             got: 100
         }
     );
     let mut short = vec![0.0; 11];
     assert_eq!(
-        e(Frame::rgb8(&data, 2, 2), &mut short),
-        FrameError::OutputSize {
+        e(Image::rgb8(&data, 2, 2), &mut short),
+        ImageError::OutputSize {
             needed: 12,
             got: 11
         }
     );
     assert!(
-        FrameError::BufferTooSmall { needed: 1, got: 0 }
+        ImageError::BufferTooSmall { needed: 1, got: 0 }
             .to_string()
             .contains("RGB24")
     );
@@ -223,16 +223,16 @@ fn model_infer_preprocesses_then_runs() {
     let model = omnidrive_runtime::Model::load(&blob).unwrap();
     let mut arena = vec![0.0; model.required_arena_len()];
     let data = frame_bytes(20, 10, |x, y, k| (x * 11 + y * 3 + k * 50) as u8);
-    let frame = Frame::rgb8(&data, 20, 10);
+    let frame = Image::rgb8(&data, 20, 10);
     let a = model.infer(&frame, &mut arena).unwrap();
     model.preprocess(&frame, &mut arena).unwrap();
     let b = model.run(&mut arena).unwrap();
     assert_eq!(a, b);
-    let bad = Frame::rgb8(&data[..10], 20, 10);
+    let bad = Image::rgb8(&data[..10], 20, 10);
     assert!(matches!(
         model.infer(&bad, &mut arena),
-        Err(omnidrive_runtime::RunError::Frame(
-            FrameError::BufferTooSmall { .. }
+        Err(omnidrive_runtime::RunError::Image(
+            ImageError::BufferTooSmall { .. }
         ))
     ));
 }
@@ -254,7 +254,7 @@ fn upscale_is_a_box_filter_and_any_size_is_accepted() {
     let data = frame_bytes(2, 1, |x, _, _| [30, 90][x]);
     let spec = InputSpec::rgb(1, 3, Normalisation::Raw255);
     let mut out = vec![0.0; 9];
-    preprocess(&spec, &Frame::rgb8(&data, 2, 1), &mut out).unwrap();
+    preprocess(&spec, &Image::rgb8(&data, 2, 1), &mut out).unwrap();
     assert_eq!([out[0], out[3], out[6]], [30.0, 60.0, 90.0]);
     // Constant frames of odd sizes stay constant through crop + resize (weights sum to 1).
     let mut spec = InputSpec::rgb(7, 5, Normalisation::Raw255);
@@ -263,7 +263,7 @@ fn upscale_is_a_box_filter_and_any_size_is_accepted() {
         for (w, h) in [(1, 1), (3, 997), (641, 479), (13, 2)] {
             let data = vec![123u8; w * h * 3];
             let mut out = vec![0.0; 7 * 5 * 3];
-            preprocess(&spec, &Frame::rgb8(&data, w, h), &mut out).unwrap();
+            preprocess(&spec, &Image::rgb8(&data, w, h), &mut out).unwrap();
             assert!(out.iter().all(|&v| (v - 123.0).abs() < 1e-4), "{w}x{h} {crop:?}");
         }
     }
@@ -276,7 +276,7 @@ fn per_frame_normalisation_standardises_each_channel() {
     let data = frame_bytes(w, h, px);
     let spec = InputSpec::rgb(h as u32, w as u32, Normalisation::PER_FRAME);
     let mut out = vec![0.0; w * h * 3];
-    preprocess(&spec, &Frame::rgb8(&data, w, h), &mut out).unwrap();
+    preprocess(&spec, &Image::rgb8(&data, w, h), &mut out).unwrap();
     let n = (w * h) as f64;
     for k in 0..3 {
         let raw: Vec<f64> = (0..w * h).map(|i| data[i * 3 + k] as f64).collect();
@@ -303,14 +303,14 @@ fn per_frame_normalisation_removes_exposure_and_white_balance() {
     let dim = frame_bytes(w, h, |x, y, k| (scene(x, y, k) as f32 * gain[k]) as u8 + 10);
     let spec = InputSpec::rgb(4, 4, Normalisation::PerFrame { eps: 1e-6 });
     let (mut a, mut b) = (vec![0.0; 48], vec![0.0; 48]);
-    preprocess(&spec, &Frame::rgb8(&bright, w, h), &mut a).unwrap();
-    preprocess(&spec, &Frame::rgb8(&dim, w, h), &mut b).unwrap();
+    preprocess(&spec, &Image::rgb8(&bright, w, h), &mut a).unwrap();
+    preprocess(&spec, &Image::rgb8(&dim, w, h), &mut b).unwrap();
     for (i, (x, y)) in a.iter().zip(&b).enumerate() {
         assert!((x - y).abs() < 1e-4, "element {i}: {x} vs {y}");
     }
     // A flat frame stays finite: all zeros.
     let flat = vec![77u8; w * h * 3];
-    preprocess(&InputSpec::rgb(4, 4, Normalisation::PER_FRAME), &Frame::rgb8(&flat, w, h), &mut a).unwrap();
+    preprocess(&InputSpec::rgb(4, 4, Normalisation::PER_FRAME), &Image::rgb8(&flat, w, h), &mut a).unwrap();
     assert!(a.iter().all(|v| *v == 0.0));
 }
 
@@ -344,7 +344,7 @@ proptest::proptest! {
         let data = frame_bytes(w, h, |x, y, k| ((x as u64 * 2654435761 ^ y as u64 * 40503 ^ k as u64 * 977 ^ seed) % 256) as u8);
         let spec = InputSpec::rgb(oh as u32, ow as u32, Normalisation::Raw255);
         let mut out = vec![0.0; oh * ow * 3];
-        preprocess(&spec, &Frame::rgb8(&data, w, h), &mut out).unwrap();
+        preprocess(&spec, &Image::rgb8(&data, w, h), &mut out).unwrap();
         for oy in 0..oh {
             for ox in 0..ow {
                 for k in 0..3 {

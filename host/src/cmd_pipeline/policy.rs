@@ -4,7 +4,7 @@
 use std::path::Path;
 
 use anyhow::{Context, Result, bail};
-use omnidrive_runtime::{Frame as RtFrame, Model};
+use omnidrive_runtime::{Image as RtImage, Model};
 use omnidrive_sim::Env;
 use omnidrive_sim::arena::Action;
 use omnidrive_sim::eval::EvalPolicy;
@@ -89,7 +89,7 @@ impl EvalPolicy for RuntimePolicy {
         self.name.clone()
     }
     fn act(&mut self, frame: &Image, _env: &Env) -> Result<Action, String> {
-        let f = RtFrame::rgb8(&frame.data, frame.width as usize, frame.height as usize);
+        let f = RtImage::rgb8(&frame.data, frame.width as usize, frame.height as usize);
         let out = self
             .model
             .infer(&f, &mut self.arena)

@@ -272,7 +272,7 @@ fn main() -> Res<()> {
         let l = c.optimised.layout;
         let frames = noise_frames(l.image_height as usize, l.image_width as usize, 1, 9);
         let f = &frames[0];
-        let frame = omnidrive_runtime::Frame::rgb8(&f.rgb, f.width, f.height);
+        let frame = omnidrive_runtime::Image::rgb8(&f.rgb, f.width, f.height);
 
         // The runtime: one arena per ISA variant, the preprocessed input kept aside.
         let model = Model::load(&c.blob).map_err(|e| e.to_string())?;
@@ -307,7 +307,7 @@ fn main() -> Res<()> {
 
         // The firmware's preprocessing of a VGA camera frame into this model's input.
         let vga = noise_frames(480, 640, 1, 11).remove(0);
-        let vga_frame = omnidrive_runtime::Frame::rgb8(&vga.rgb, vga.width, vga.height);
+        let vga_frame = omnidrive_runtime::Image::rgb8(&vga.rgb, vga.width, vga.height);
         let mut engines: Vec<Engine<'_>> = Vec::new();
         for (k, variant) in simd.iter().enumerate() {
             let (arena, model, input) = (&arenas[k], &model, &input);

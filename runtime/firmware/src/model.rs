@@ -18,7 +18,7 @@ use std::path::{Path, PathBuf};
 
 use omnidrive_runtime::control::{CameraFrame, Decision, Policy, model_decision};
 use omnidrive_runtime::format::parse_preamble;
-use omnidrive_runtime::{Frame, LoadError, Model, RunError};
+use omnidrive_runtime::{Image, LoadError, Model, RunError};
 use omnidrive_wheel_control::protocol::firmware::ModelInfo;
 use omnidrive_wheel_control::time::Clock;
 use thiserror::Error;
@@ -118,7 +118,7 @@ pub fn verify(
     let black = vec![0u8; width as usize * height as usize * 3];
     model
         .infer(
-            &Frame::rgb8(&black, width as usize, height as usize),
+            &Image::rgb8(&black, width as usize, height as usize),
             &mut arena,
         )
         .map_err(|error| ModelError::DoesNotFit {

@@ -12,7 +12,7 @@
 
 use libfuzzer_sys::fuzz_target;
 use omnidrive_runtime::format::{Header, write};
-use omnidrive_runtime::{Frame, Isa, Model};
+use omnidrive_runtime::{Image, Isa, Model};
 
 /// Keeps each input fast: bigger arenas are loaded and validated but not run.
 const MAX_RUN_ARENA: usize = 1 << 14;
@@ -31,7 +31,7 @@ fn exercise(blob: &[u8]) {
             continue;
         }
         if model
-            .preprocess(&Frame::rgb8(&frame_bytes, 9, 7), &mut arena)
+            .preprocess(&Image::rgb8(&frame_bytes, 9, 7), &mut arena)
             .is_err()
         {
             // Only a too-large spec can fail here; it was validated to be ≤ 8192².

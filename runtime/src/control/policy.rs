@@ -70,7 +70,7 @@ pub fn model_decision(
     frame: &CameraFrame<'_>,
 ) -> Result<Decision, crate::RunError> {
     let t0 = clock.now();
-    let f = crate::Frame::rgb8(frame.rgb, frame.width as usize, frame.height as usize);
+    let f = crate::Image::rgb8(frame.rgb, frame.width as usize, frame.height as usize);
     let out = model.infer(&f, arena)?;
     let mut probs = [0.0f32; N_DISCRETE_ACTIONS];
     for (p, q) in probs.iter_mut().zip(out.probabilities()) {

@@ -14,7 +14,7 @@ use crate::Model;
 use crate::format::{Op, OpKind, TensorRef, WeightRef};
 use crate::kernels::Isa;
 use crate::kernels::dense::Unary;
-use crate::preprocess::{self, Frame, FrameError};
+use crate::preprocess::{self, Image, ImageError};
 use ops::activation::Activation;
 
 /// Why an inference did not produce an output.
@@ -30,16 +30,16 @@ pub enum RunError {
     /// The requested kernel ISA is not available on this CPU.
     IsaUnavailable(Isa),
     /// The camera frame cannot be used.
-    Frame(FrameError),
+    Image(ImageError),
     /// A logit is NaN or infinite (bad weights or input); never act on it.
     NonFiniteOutput,
     /// An internal consistency check failed (a loader bug; please report it).
     Internal(&'static str),
 }
 
-impl From<FrameError> for RunError {
-    fn from(e: FrameError) -> Self {
-        RunError::Frame(e)
+impl From<ImageError> for RunError {
+    fn from(e: ImageError) -> Self {
+        RunError::Image(e)
     }
 }
 
@@ -54,7 +54,7 @@ impl fmt::Display for RunError {
                 f,
                 "this CPU cannot run the {i:?} kernels; use Isa::detect()"
             ),
-            RunError::Frame(e) => write!(f, "{e}"),
+            RunError::Image(e) => write!(f, "{e}"),
             RunError::NonFiniteOutput => {
                 write!(
                     f,
@@ -104,7 +104,7 @@ impl Model<'_> {
     }
 
     /// Preprocesses `frame` into the arena's input tensor as the blob's `InputSpec` says.
-    pub fn preprocess(&self, frame: &Frame<'_>, arena: &mut [f32]) -> Result<(), RunError> {
+    pub fn preprocess(&self, frame: &Image<'_>, arena: &mut [f32]) -> Result<(), RunError> {
         let spec = self.header().input_spec;
         let input = self.input_mut(arena)?;
         preprocess::preprocess(&spec, frame, input)?;
@@ -112,7 +112,7 @@ impl Model<'_> {
     }
 
     /// Preprocess + run with the best ISA of this CPU.
-    pub fn infer(&self, frame: &Frame<'_>, arena: &mut [f32]) -> Result<Output, RunError> {
+    pub fn infer(&self, frame: &Image<'_>, arena: &mut [f32]) -> Result<Output, RunError> {
         self.preprocess(frame, arena)?;
         self.run(arena)
     }

@@ -15,7 +15,7 @@
 
 use core::arch::x86_64::*;
 
-use super::{Axis, CHUNK_SRC, Frame, Geometry, Span};
+use super::{Axis, CHUNK_SRC, Image, Geometry, Span};
 
 /// Output pixels per chunk (the tap tables below hold one entry each).
 const CHUNK_OUT: usize = 256;
@@ -48,7 +48,7 @@ fn gcd(mut a: usize, mut b: usize) -> usize {
 ///
 /// (Safe to call on any x86_64 CPU: SSE2 is part of the architecture's baseline.)
 #[target_feature(enable = "sse2")]
-pub(super) fn resize(frame: &Frame<'_>, g: &Geometry, out: &mut [f32]) -> bool {
+pub(super) fn resize(frame: &Image<'_>, g: &Geometry, out: &mut [f32]) -> bool {
     let (gy, gx) = (gcd(g.ch, g.oh), gcd(g.cw, g.ow));
     // Reduced axes: rows weigh at most `uy` each and `ty` in all per output row; columns
     // at most `ux`, `tx` in all per output column.
@@ -172,7 +172,7 @@ fn tap_weight(s: &Span, t: usize, unit: u64) -> u64 {
 /// i16 ([`FLIP`]): `sums[i]` for byte `byte0 + i` of each source row.
 #[target_feature(enable = "sse2")]
 #[inline]
-fn vertical(frame: &Frame<'_>, g: &Geometry, byte0: usize, rows: Span, uy: u16, sums: &mut [i16]) {
+fn vertical(frame: &Image<'_>, g: &Geometry, byte0: usize, rows: Span, uy: u16, sums: &mut [i16]) {
     let len = sums.len();
     let stride = frame.stride;
     let top = (g.y0 + rows.lo) * stride + byte0;
