@@ -214,12 +214,7 @@ fn teleop_script_sends_the_host_commands_in_order() {
         "--script",
         "arm,fly,0",
     ]);
-    assert_eq!(out.status.code(), Some(1));
-    assert!(
-        text(&out.stderr).contains("--script item 2"),
-        "{}",
-        text(&out.stderr)
-    );
+    common::assert_refused(&out, "--script item 2");
     assert!(!log2.exists());
 }
 

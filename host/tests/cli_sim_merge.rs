@@ -145,11 +145,6 @@ fn a_merged_dataset_merges_again_with_the_first_sources_env_globals() {
     std::fs::create_dir_all(&bare).unwrap();
     let refused = dir.join("refused");
     let out = merge(&refused, &[&bare, &te]);
-    assert_eq!(out.status.code(), Some(1));
-    assert!(
-        text(&out.stderr).contains("no env_globals.json"),
-        "{}",
-        text(&out.stderr)
-    );
+    common::assert_refused(&out, "no env_globals.json");
     assert!(!refused.exists());
 }

@@ -561,60 +561,67 @@ fn affine(n: &Normalisation, inv_total: f64) -> ([f64; 3], [f64; 3]) {
 mod tests {
     use super::*;
     use crate::format::{ChannelOrder, Crop, InputSpec, Normalisation};
+    use proptest::prelude::*;
 
-    /// xorshift64*: reproducible cases without a dependency.
-    struct Rng(u64);
-    impl Rng {
-        fn next(&mut self) -> u64 {
-            self.0 ^= self.0 >> 12;
-            self.0 ^= self.0 << 25;
-            self.0 ^= self.0 >> 27;
-            self.0.wrapping_mul(0x2545_F491_4F6C_DD1D)
-        }
-        fn below(&mut self, n: u64) -> usize {
-            (self.next() % n) as usize
+    const NORMS: [Normalisation; 4] = [
+        Normalisation::Raw255,
+        Normalisation::Unit,
+        Normalisation::IMAGENET,
+        Normalisation::PerFrame { eps: 1e-3 },
+    ];
+
+    /// Both paths on one case; the first output index where their bits differ.
+    fn first_difference(frame: &Image<'_>, spec: &InputSpec) -> Option<usize> {
+        let n = (spec.height * spec.width * 3) as usize;
+        let (mut fast, mut portable) = (std::vec![0f32; n], std::vec![0f32; n]);
+        preprocess_on(Path::Fastest, spec, frame, &mut fast).unwrap();
+        preprocess_on(Path::Portable, spec, frame, &mut portable).unwrap();
+        fast.iter().zip(&portable).position(|(a, b)| a.to_bits() != b.to_bits())
+    }
+
+    fn spec(oh: u32, ow: u32, bgr: bool, square: bool, transpose_hw: bool, norm: usize) -> InputSpec {
+        InputSpec {
+            height: oh,
+            width: ow,
+            channels: 3,
+            channel_order: if bgr { ChannelOrder::Bgr } else { ChannelOrder::Rgb },
+            crop: if square { Crop::CentreSquare } else { Crop::None },
+            transpose_hw,
+            normalisation: NORMS[norm],
         }
     }
 
-    /// The SIMD resize gives the portable path's bits: random frame sizes and strides
-    /// (down- and upscales), crops, channel orders, layouts and every normalisation, plus
-    /// the 640×480 camera to both students' sizes.
-    #[test]
-    fn fastest_path_equals_portable_bit_for_bit() {
-        let mut rng = Rng(0x5EED_0F_F1CE);
-        let norms = [
-            Normalisation::Raw255,
-            Normalisation::Unit,
-            Normalisation::IMAGENET,
-            Normalisation::PerFrame { eps: 1e-3 },
-        ];
-        let mut cases = 0;
-        for case in 0..400 {
-            let (w, h, ow, oh) = match case {
-                0 => (640, 480, 64, 64),
-                1 => (640, 480, 224, 224),
-                _ => (1 + rng.below(100), 1 + rng.below(90), 1 + rng.below(40), 1 + rng.below(40)),
-            };
-            let stride = 3 * w + rng.below(8);
-            let bytes: std::vec::Vec<u8> = (0..stride * h).map(|_| rng.next() as u8).collect();
-            let frame = Image { data: &bytes, width: w, height: h, stride };
-            let spec = InputSpec {
-                height: oh as u32,
-                width: ow as u32,
-                channels: 3,
-                channel_order: if rng.below(2) == 0 { ChannelOrder::Rgb } else { ChannelOrder::Bgr },
-                crop: if rng.below(2) == 0 { Crop::None } else { Crop::CentreSquare },
-                transpose_hw: rng.below(2) == 0,
-                normalisation: norms[rng.below(4)],
-            };
-            let mut fast = std::vec![0f32; oh * ow * 3];
-            let mut portable = std::vec![0f32; oh * ow * 3];
-            preprocess_on(Path::Fastest, &spec, &frame, &mut fast).unwrap();
-            preprocess_on(Path::Portable, &spec, &frame, &mut portable).unwrap();
-            let differ = fast.iter().zip(&portable).position(|(a, b)| a.to_bits() != b.to_bits());
-            assert_eq!(differ, None, "{w}x{h} stride {stride} -> {ow}x{oh} {spec:?}");
-            cases += 1;
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(300))]
+
+        /// The SIMD resize gives the portable path's bits: random frame sizes and strides
+        /// (down- and upscales), crops, channel orders, layouts and every normalisation.
+        #[test]
+        fn fastest_path_equals_portable_bit_for_bit(
+            (w, h, pad, pixels) in (1usize..100, 1usize..90, 0usize..8).prop_flat_map(|(w, h, pad)| {
+                (Just(w), Just(h), Just(pad), proptest::collection::vec(any::<u8>(), (3 * w + pad) * h))
+            }),
+            (oh, ow) in (1u32..40, 1u32..40),
+            (bgr, square, transpose_hw, norm) in (any::<bool>(), any::<bool>(), any::<bool>(), 0usize..4),
+        ) {
+            let frame = Image { data: &pixels, width: w, height: h, stride: 3 * w + pad };
+            let spec = spec(oh, ow, bgr, square, transpose_hw, norm);
+            prop_assert_eq!(first_difference(&frame, &spec), None, "{}x{} +{} -> {:?}", w, h, pad, spec);
         }
-        assert_eq!(cases, 400);
+    }
+
+    /// The robot's camera to both students' inputs, every layout and normalisation.
+    #[test]
+    fn camera_to_student_sizes_bit_for_bit() {
+        let pixels: std::vec::Vec<u8> = (0..640 * 480 * 3u32).map(|i| (i.wrapping_mul(2_654_435_761) >> 13) as u8).collect();
+        let frame = Image::rgb8(&pixels, 640, 480);
+        for side in [64, 224] {
+            for norm in 0..4 {
+                for (square, transpose_hw) in [(false, false), (true, true)] {
+                    let spec = spec(side, side, false, square, transpose_hw, norm);
+                    assert_eq!(first_difference(&frame, &spec), None, "{spec:?}");
+                }
+            }
+        }
     }
 }

@@ -47,3 +47,9 @@ pub fn omnidrive(args: &[&str]) -> Output {
 pub fn text(b: &[u8]) -> String {
     String::from_utf8_lossy(b).into_owned()
 }
+
+/// The command failed with exit code 1 and said `why` on stderr.
+pub fn assert_refused(out: &Output, why: &str) {
+    assert_eq!(out.status.code(), Some(1), "{}", text(&out.stderr));
+    assert!(text(&out.stderr).contains(why), "{}", text(&out.stderr));
+}

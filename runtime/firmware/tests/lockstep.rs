@@ -132,12 +132,7 @@ fn bus_off_and_write_errors_latch_a_comms_fault_and_stop() {
     rig.step(Some(&px));
     rig.runner.transport_mut().set_tx_fault(false);
     assert!(rig.runner.stats().tx_errors > 0);
-    let r = rig.step(Some(&px));
-    assert_eq!(
-        r.state,
-        State::Fault(Fault::Comms(BusFaultKind::WriteFailed))
-    );
-    assert!(set_input_vels(rig.out.iter()).all(|(_, v)| v == 0.0));
+    assert_write_fault_stops(&mut rig, &px);
 }
 
 /// The runner acts on an error frame's `kind()`: warnings and restarts are counted and
@@ -158,12 +153,7 @@ fn error_frames_latch_by_their_kind() {
     }
     assert_eq!(rig.runner.stats().bus_errors, 3);
     rig.bus.inject_bus_error(BusError::NoAck);
-    let r = rig.step(Some(&px));
-    assert_eq!(
-        r.state,
-        State::Fault(Fault::Comms(BusFaultKind::WriteFailed))
-    );
-    assert!(set_input_vels(rig.out.iter()).all(|(_, v)| v == 0.0));
+    assert_write_fault_stops(&mut rig, &px);
 }
 
 #[test]
@@ -310,4 +300,11 @@ mod lockstep_guard {
             })
             .collect()
     }
+}
+
+/// The next tick latches Fault(Comms(WriteFailed)) and commands zero on every wheel.
+fn assert_write_fault_stops(rig: &mut Rig<'_>, px: &[u8]) {
+    let r = rig.step(Some(px));
+    assert_eq!(r.state, State::Fault(Fault::Comms(BusFaultKind::WriteFailed)));
+    assert!(set_input_vels(rig.out.iter()).all(|(_, v)| v == 0.0));
 }
