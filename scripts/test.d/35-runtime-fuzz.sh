@@ -8,31 +8,9 @@
 #   FUZZ_SECONDS=300 scripts/test.d/35-runtime-fuzz.sh     # longer run
 set -euo pipefail
 root=$(cd "$(dirname "$0")/../.." && pwd)
-cd "$root/runtime/fuzz"
-secs=${FUZZ_SECONDS:-45}
-export CARGO_TARGET_DIR="$root/runtime/fuzz/target"
 . "$root/scripts/lib/fuzz-env.sh"
-target=$FUZZ_TARGET
-echo "35-runtime-fuzz: building the instrumented target"
-cargo build -q --locked --release --target "$target" --bin load
-bin="$CARGO_TARGET_DIR/$target/release/load"
-
 corpus="$root/runtime/fuzz/corpus/load"
-artifacts="$root/runtime/fuzz/artifacts"
-mkdir -p "$corpus" "$artifacts"
+mkdir -p "$corpus"
 # Seeds: valid blobs in both modes (regenerate with the fuzz_seeds example after a format change).
 cp "$root"/runtime/fuzz/seeds/*.bin "$corpus/"
-
-echo "35-runtime-fuzz: fuzzing for ${secs} s"
-set +e
-"$bin" -max_total_time="$secs" -max_len=4096 -print_final_stats=1 \
-  -artifact_prefix="$artifacts/" "$corpus" > "$artifacts/last-run.log" 2>&1
-rc=$?
-set -e
-tail -n 30 "$artifacts/last-run.log"
-if [ "$rc" -ne 0 ]; then
-  echo "35-runtime-fuzz: the fuzzer found a crash (exit $rc); reproduce with: $bin <artifact>"
-  ls -l "$artifacts" || true
-  exit "$rc"
-fi
-echo "35-runtime-fuzz: no crash in ${secs} s"
+fuzz_suite 35-runtime-fuzz "$root/runtime/fuzz" load "${FUZZ_SECONDS:-45}" 4096
