@@ -510,17 +510,18 @@ impl<T: Transport, F: FrameSource, P: Policy, C: Clock> Runner<T, F, P, C> {
 
     fn step_monotonic(&mut self, stop: &AtomicBool) -> Option<TickReport> {
         let deadline = self.next_tick;
-        // The clock is read once per iteration; an iteration that decided on a frame
-        // (which takes an inference) goes round again for a fresh time.
+        // The clock is read once per iteration, and once more after a decision (an
+        // inference later): the deadline is checked in the same iteration, so frames that
+        // keep arriving can never hold the tick (supervision, heartbeats) back.
         let now = loop {
             if stop.load(Ordering::Relaxed) {
                 return None;
             }
-            let now = self.clock.now();
+            let mut now = self.clock.now();
             self.poll_camera(now);
             if self.cam_fresh && self.decide_on_arrival {
                 self.decide_now(now);
-                continue;
+                now = self.clock.now();
             }
             if now >= deadline {
                 break now;

@@ -131,3 +131,65 @@ fn the_monotonic_schedule_runs_on_the_injected_clock() {
         assert!(runner.now().total_micros() >= 19 * 10_000, "{}", runner.now());
     }
 }
+
+/// A camera that always has a new frame: decisions on arrival must never hold the tick
+/// back (supervision and heartbeats run on it).
+struct AlwaysFresh {
+    rgb: Vec<u8>,
+    sequence: u64,
+}
+
+impl omnidrive_firmware::frame_source::FrameSource for AlwaysFresh {
+    fn poll(
+        &mut self,
+        now_us: u64,
+    ) -> Result<Option<omnidrive_firmware::frame_source::FrameView<'_>>, omnidrive_firmware::frame_source::FrameSourceError>
+    {
+        self.sequence += 1;
+        let meta = omnidrive_firmware::frame_source::FrameMeta {
+            width: CAM.0,
+            height: CAM.1,
+            sequence: self.sequence,
+            timestamp_us: now_us,
+        };
+        Ok(Some(omnidrive_firmware::frame_source::FrameView { meta, rgb: &self.rgb }))
+    }
+}
+
+/// [`MovesPerRead`] that sets `stop` after 10 000 reads.
+struct StopsAfter {
+    inner: MovesPerRead,
+    reads: std::cell::Cell<u32>,
+    stop: Arc<AtomicBool>,
+}
+
+impl omnidrive_wheel_control::time::Clock for StopsAfter {
+    fn now(&self) -> omnidrive_wheel_control::time::Instant {
+        self.reads.set(self.reads.get() + 1);
+        if self.reads.get() > 10_000 {
+            self.stop.store(true, Ordering::Relaxed);
+        }
+        self.inner.now()
+    }
+}
+
+#[test]
+fn frames_that_keep_arriving_never_hold_the_tick_back() {
+    let blob = colour_model();
+    let cfg = Config::parse(&config_text("fake", "monotonic"), Path::new("/tmp/m.toml")).unwrap();
+    let control = common::model_loop(&blob, &cfg, CAM);
+    let bus = InProcessBus::new(64);
+    let camera = AlwaysFresh { rgb: solid(CAM.0 as usize, CAM.1 as usize, [255, 0, 0]), sequence: 0 };
+    // Stops the loop (step returns None, the test fails) if 10 ticks take more than
+    // 10 000 clock reads: a starved tick fails here instead of hanging.
+    let stop = Arc::new(AtomicBool::new(false));
+    let clock = StopsAfter { inner: MovesPerRead { now: std::cell::Cell::new(0), step_us: 1_000 }, reads: Default::default(), stop: stop.clone() };
+    let mut runner =
+        Runner::with_clock(control, bus.endpoint(), camera, ClockMode::Monotonic, 10_000, CAM, clock);
+    for i in 0..10 {
+        runner.step(&stop).unwrap_or_else(|| panic!("tick {i} never came: decisions held it back"));
+    }
+    let s = *runner.stats();
+    assert_eq!(s.ticks, 10);
+    assert!(s.camera_frames >= 10, "{s:?}");
+}
